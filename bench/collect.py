@@ -8,11 +8,12 @@ import tempfile
 import time
 from pathlib import Path
 
-EPISODES = 30  # enough that start-up (env creation, ~5 s) and the final merge do not dominate
+EPISODES = 100  # a small collection (10 per object); start-up (~10 s: imports, first render) and
+# the final merge are part of "end to end"
 OBJECTS = ("train10",)
 
 
-def bare_frames_per_second() -> float:
+def bare_frames_per_second(episodes: int = 40) -> float:
     """The scripted policy in one CPU env, nothing recorded (env creation not timed)."""
     from maniskill_tactile import make_cpu_env
     from maniskill_tactile.data.collect import CollectConfig, validate
@@ -23,7 +24,7 @@ def bare_frames_per_second() -> float:
     env = make_cpu_env(**cfg.env_kwargs())
     base, policy, frames = env.unwrapped, ScriptedPolicy(env.unwrapped), 0
     start = time.perf_counter()
-    for i in range(EPISODES):
+    for i in range(episodes):
         obs, _ = base.reset(seed=i, options=dict(reconfigure=True, object_index=i % len(cfg.object_ids)))
         policy.reset(i)
         done = False
@@ -52,17 +53,22 @@ def collect(workers: int, images: bool, episodes: int = EPISODES) -> tuple[float
 
 def main():
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    bare = bare_frames_per_second()
+    # the shared VMs this runs on drift by 10-20% within minutes: bare stepping is measured
+    # before and after the collections, and the ratio taken to the mean
+    before = bare_frames_per_second()
     one, video_mb = collect(workers=1, images=False)
     two, _ = collect(workers=2, images=False)
+    after = bare_frames_per_second()
+    bare = (before + after) / 2
     _, image_mb = collect(workers=1, images=True, episodes=3)
-    print(f"bare env stepping, scripted policy: {bare:.1f} frames/s")
+    print(f"bare env stepping, scripted policy: {bare:.1f} frames/s (before {before:.1f}, after {after:.1f})")
     print(f"collect, 1 worker, video:  {one:.1f} frames/s end to end; ratio to bare {one / bare:.2f} (target >= 0.8)")
     print(f"collect, 2 workers, video: {two:.1f} frames/s; 2 workers / 1 = {two / one:.2f} (target >= 1.6)")
     print(f"size per 1000 frames: video {video_mb:.2f} MB, PNG images {image_mb:.2f} MB")
     out = Path(__file__).parent / "results" / "collect.json"
     out.parent.mkdir(exist_ok=True)
-    out.write_text(json.dumps(dict(episodes=EPISODES, bare_fps=bare, collect_1_fps=one, collect_2_fps=two,
+    out.write_text(json.dumps(dict(episodes=EPISODES, bare_fps=bare, bare_fps_before=before, bare_fps_after=after,
+                                   collect_1_fps=one, collect_2_fps=two,
                                    video_mb_per_1000=video_mb, image_mb_per_1000=image_mb), indent=1))
     print(f"wrote {out}")
 

@@ -1,5 +1,7 @@
 """The CPU path: one unbatched numpy gymnasium env per process, vectorized over processes."""
 
+import gc
+
 import gymnasium as gym
 import torch
 
@@ -16,6 +18,10 @@ def make_cpu_env(**kwargs) -> gym.Env:
     # (measured: ~15% more steps/s with one thread on 2 cores).
     torch.set_num_threads(1)
     env = gym.make(ENV_ID, num_envs=1, sim_backend="physx_cpu", **kwargs)
+    # ManiSkill runs a full gc.collect() on every reconfiguring reset (one per episode here, to
+    # load its object): ~0.15 s over the ~10^6 objects that torch, SAPIEN and the renderer keep
+    # for the process's life. Frozen, they are no longer traversed.
+    gc.freeze()
     return CPUGymWrapper(env)
 
 

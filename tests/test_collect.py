@@ -102,54 +102,73 @@ def test_inspect_prints_summary_and_writes_png(collected):
     assert (out.parent / "frames.png").stat().st_size > 20_000
 
 
+def wait_for(paths: list[Path], process: subprocess.Popen, timeout: float = 300):
+    deadline = time.time() + timeout
+    while not all(p.exists() for p in paths) and process.poll() is None and time.time() < deadline:
+        time.sleep(0.1)
+    assert all(p.exists() for p in paths), f"{paths} did not appear"
+
+
 def test_kill_9_keeps_finished_episodes_and_resume_completes(tmp_path):
     out = tmp_path / "ds"
-    args = [MSTACTILE, "collect", *COMMON, "--episodes", "3", "--workers", "1", "--out", str(out)]
-    process = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV,
+    args = ["collect", *COMMON, "--episodes", "4", "--workers", "1", "--shard-episodes", "2", "--out", str(out)]
+    process = subprocess.Popen([MSTACTILE, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV,
                                start_new_session=True)
-    first = out / "shards" / "episode_000000"
-    deadline = time.time() + 300
-    while not first.exists() and time.time() < deadline:
-        time.sleep(0.2)
+    first, journaled = out / "shards" / "episodes_000000-000001", out / "journal" / "episode_000002.npz"
+    wait_for([first, journaled], process)  # episodes 0-1 are a finalized shard, 2 is in the next one
     os.killpg(process.pid, signal.SIGKILL)
     process.wait()
-    assert first.exists()
-    shard = LeRobotDataset("mstactile/shard", root=first)  # a finished episode stays loadable
-    assert shard.num_episodes == 1 and shard.num_frames == 60
-    kept_actions = np.array(shard.hf_dataset["action"])
+    assert first.exists() and journaled.exists() and not (out / "journal" / "episode_000003.npz").exists()
+    shard = LeRobotDataset("mstactile/shard", root=first)  # a finalized shard loads as it is
+    assert shard.num_episodes == 2 and shard.num_frames == 120
+    kept_actions = np.array(shard.hf_dataset["action"])[:60]
+    journal_actions = np.load(journaled)["action"]
 
-    refused = mstactile("collect", *COMMON, "--episodes", "3", "--out", str(out))
+    refused = mstactile(*args)
     assert refused.returncode == 2 and "--resume" in refused.stderr and len(refused.stderr.splitlines()) == 1
 
-    resumed = mstactile("collect", *COMMON, "--episodes", "3", "--out", str(out), "--resume")
+    resumed = mstactile(*args, "--resume")
     assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert "already done" in resumed.stdout
+    assert "2 already done, 1 to write from the journal" in resumed.stdout
     dataset = LeRobotDataset("mstactile/test", root=out)
-    assert dataset.num_episodes == 3
-    assert np.unique(np.array(dataset.hf_dataset["episode_index"])).tolist() == [0, 1, 2]
+    assert dataset.num_episodes == 4
+    assert np.unique(np.array(dataset.hf_dataset["episode_index"])).tolist() == [0, 1, 2, 3]
     assert np.array_equal(episode_rows(dataset, 0, "action"), kept_actions)  # no episode collected twice
+    assert np.array_equal(episode_rows(dataset, 2, "action"), journal_actions)
     episodes = [json.loads(line)["episode_index"] for line in open(out / "meta" / "mstactile_episodes.jsonl")]
-    assert episodes == [0, 1, 2]
+    assert episodes == [0, 1, 2, 3] and not (out / "journal").exists()
 
 
-def test_ctrl_c_reports_what_is_kept(tmp_path):
+def test_ctrl_c_finalizes_the_shard_in_progress(tmp_path):
     out = tmp_path / "ds"
     args = [MSTACTILE, "collect", *COMMON, "--episodes", "3", "--out", str(out)]
     process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
                                start_new_session=True)
-    deadline = time.time() + 300
-    while not (out / "shards" / "episode_000000").exists() and time.time() < deadline:
-        time.sleep(0.2)
+    wait_for([out / "journal" / "episode_000000.npz"], process)
     os.killpg(process.pid, signal.SIGINT)  # what a terminal's Ctrl-C sends
     _, stderr = process.communicate(timeout=120)
     assert process.returncode == 130
-    assert "finished episodes kept" in stderr and "--resume" in stderr and "Traceback" not in stderr
-    assert LeRobotDataset("mstactile/shard", root=out / "shards" / "episode_000000").num_frames == 60
+    assert "1 finished episodes kept" in stderr and "--resume" in stderr and "Traceback" not in stderr
+    # the episode in flight is dropped, the finished one is a finalized shard, the journal is empty
+    assert LeRobotDataset("mstactile/shard", root=out / "shards" / "episodes_000000-000000").num_frames == 60
+    assert not list((out / "journal").iterdir())
+
+
+def test_png_images_round_trip_exactly(tmp_path):
+    out = tmp_path / "ds"
+    result = mstactile("collect", *COMMON, "--episodes", "2", "--images", "--out", str(out))
+    assert result.returncode == 0, result.stderr[-2000:]
+    dataset = LeRobotDataset("mstactile/test", root=out)
+    assert dataset.meta.features["observation.images.wrist"]["dtype"] == "image"
+    _, _, images = reference_episode(1)
+    decoded = episode_rows(dataset, 1, "observation.images.wrist").transpose(0, 2, 3, 1) * 255
+    assert np.array_equal(np.round(decoded).astype(np.uint8), images)
 
 
 @pytest.mark.parametrize("args,message", [
     (["--episodes", "0"], "--episodes=0 is not allowed"),
     (["--workers", "0"], "--workers=0 is not allowed"),
+    (["--shard-episodes", "0"], "--shard-episodes=0 is not allowed"),
     (["--policy", "magic"], "--policy='magic' is not allowed"),
     (["--tactile", "VX"], "unknown tactile mode 'VX'"),
     (["--objects", "train7"], "unknown split or object 'train7'"),

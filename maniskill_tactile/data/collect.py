@@ -1,26 +1,24 @@
 """`mstactile collect`: roll out a policy in TactileGrasp-v1 and write a LeRobot dataset.
 
-Layout while collecting (OUT is the --out folder):
-  OUT/mstactile_collection.json   the collection's config (what --resume checks against)
-  OUT/shards/episode_000042/      one finished episode = one finalized LeRobot dataset, moved
-                                  into place atomically, so a Ctrl-C or kill -9 loses only the
-                                  episodes in flight
-At the end the shards are merged with LeRobot's own `aggregate_datasets` into OUT (meta/,
-data/, videos/), our per-episode metadata goes to OUT/meta/mstactile_episodes.jsonl, and the
-shards are removed. Worker w of N collects episodes w, w + N, ...: one process simulates and,
-where there are two cores per worker, a second one writes. Episode i always uses seed
-`seed + i` and object `objects[i % len]`, so the dataset is the same whatever the number of
-workers or interruptions.
+OUT (the --out folder) holds the collection's config (OUT/mstactile_collection.json, what
+--resume checks against) and, while collecting, the journal and shards of
+`maniskill_tactile.data.shards`. The episodes to collect are cut into runs of consecutive
+indices (at most --shard-episodes long). A worker is two processes: one takes the next run from
+a queue and simulates it into the journal, the other writes the run's episodes into one shard
+meanwhile. At the end the shards are merged into OUT. Episode
+i always uses seed `seed + i` and object `objects[i % len]`, so the dataset is the same
+whatever the number of workers or interruptions.
 """
 
 from __future__ import annotations
 
 import json
 import multiprocessing as mp
-import os
 import queue
 import shutil
+import signal
 import sys
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -30,13 +28,15 @@ import torch
 from tqdm import tqdm
 
 from maniskill_tactile.data.policies import POLICIES, make_policy
-from maniskill_tactile.data.schema import FPS, WRIST_KEY, features, tactile_key
+from maniskill_tactile.data.schema import WRIST_KEY, features, tactile_key
+from maniskill_tactile.data.shards import (EPISODES_FILE, Episode, ShardWriter, finished_shards, journal_path,
+                                           journaled, load_from_journal, merge_shards, prepare_lerobot_writing,
+                                           save_to_journal)
 from maniskill_tactile.objects import resolve_object
 from maniskill_tactile.objects.splits import expand_objects, split_names
 from maniskill_tactile.tactile import TactileSpec
 
 CONFIG_FILE = "mstactile_collection.json"
-EPISODES_FILE = "meta/mstactile_episodes.jsonl"
 
 
 @dataclass
@@ -49,7 +49,10 @@ class CollectConfig:
     """split names (train10, train100, heldout, ycb_train10, ...) and/or object ids"""
     episodes: int = 10
     workers: int = 1
-    """worker processes, one env each"""
+    """worker processes, one env each (one per core is the fastest)"""
+    shard_episodes: int = 20
+    """episodes per intermediate LeRobot shard: fewer shards merge faster; a kill -9 leaves the
+    episodes of unfinished shards in OUT/journal, which --resume writes"""
     policy: str = "scripted"
     """scripted (antipodal grasp from the mesh) or random"""
     policy_noise: float = 0.0
@@ -85,14 +88,14 @@ class CollectConfig:
     def record(self) -> dict:
         """What defines the dataset's content (resume must match it; episodes may grow)."""
         data = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(self).items()}
-        for key in ("out", "episodes", "workers", "resume", "overwrite"):
+        for key in ("out", "episodes", "workers", "shard_episodes", "resume", "overwrite"):
             data.pop(key)
         return json.loads(json.dumps(data))  # as it reads back from the file (tuples become lists)
 
 
 def validate(cfg: CollectConfig):
     for name, value in dict(episodes=cfg.episodes, workers=cfg.workers, episode_steps=cfg.episode_steps,
-                            wrist_camera_size=cfg.wrist_camera_size).items():
+                            wrist_camera_size=cfg.wrist_camera_size, shard_episodes=cfg.shard_episodes).items():
         if value < 1:
             raise ValueError(f"--{name.replace('_', '-')}={value} is not allowed; it must be >= 1")
     if cfg.policy not in POLICIES:
@@ -118,41 +121,39 @@ def _observation(base, obs, specs: dict[str, TactileSpec]) -> dict:
     """The recorded features of the current state (before the action)."""
     field_ = base.tactile_field()
     frame = {
-        WRIST_KEY: obs["sensor_data"]["hand_camera"]["rgb"][0].cpu().numpy(),
+        WRIST_KEY: obs["sensor_data"]["hand_camera"]["rgb"][0],
         "observation.state": torch.cat([base.agent.tcp.pose.raw_pose[0], obs["agent"]["gripper_width"][0, -1:]]),
         "observation.tactile": field_[0].reshape(-1),
         "observation.environment_state": torch.cat([base.obj.pose.raw_pose[0], base.noisy_object_pose()[0]]),
     }
     for mode, spec in specs.items():
         frame[tactile_key(mode)] = spec.features(field_)[0]
-    return {k: v.cpu().numpy().astype(np.float32) if isinstance(v, torch.Tensor) else v for k, v in frame.items()}
+    return frame
 
 
-def rollout(cfg: CollectConfig, env, policy, index: int) -> tuple[list[dict], dict]:
-    """Episode `index`: its LeRobot frames and its metadata."""
+def rollout(cfg: CollectConfig, env, policy, index: int, stop: threading.Event | None = None) -> Episode | None:
+    """Episode `index`, or None if `stop` was set before it ended."""
     base = env.unwrapped
     seed, object_index = cfg.seed + index, index % len(cfg.object_ids)
     obs, _ = base.reset(seed=seed, options=dict(reconfigure=True, object_index=object_index))
     policy.reset(seed)
-    task = f"grasp the {cfg.object_ids[object_index]} and lift it"
     specs = recorded_modes(cfg)
     frames, done = [], False
     while not done:
+        if stop is not None and stop.is_set():
+            return None
         observed = _observation(base, obs, specs)
         action = policy.act(obs)
         obs, reward, terminated, truncated, info = base.step(action)
         done = bool(terminated[0] | truncated[0])
-        frames.append({
-            **observed, "task": task,
-            "action": action[0].cpu().numpy().astype(np.float32),
-            "next.reward": np.array([float(reward[0])], dtype=np.float32),
-            "next.done": np.array([done]),
-            "next.success": np.array([bool(info["success"][0])]),
-        })
+        frames.append({**observed, "action": action[0], "next.reward": reward[:1].float(),
+                       "next.done": torch.tensor([done]), "next.success": info["success"][:1]})
+    arrays = {key: torch.stack([f[key] for f in frames]).cpu().numpy() for key in frames[0]}
+    arrays = {key: a.astype(np.float32) if a.dtype.kind == "f" else a for key, a in arrays.items()}
     meta = dict(episode_index=index, object=cfg.object_ids[object_index], seed=seed,
                 success=bool(info["success"][0]), grasp_reward=float(info["grasp_reward"][0]),
                 frames=len(frames), **base.episode_params[0])
-    return frames, meta
+    return Episode(arrays, f"grasp the {meta['object']} and lift it", meta)
 
 
 def recorded_modes(cfg: CollectConfig) -> dict[str, TactileSpec]:
@@ -160,65 +161,58 @@ def recorded_modes(cfg: CollectConfig) -> dict[str, TactileSpec]:
     return {m: spec for m, spec in specs.items() if spec.dim}
 
 
-def write_shard(cfg: CollectConfig, frames: list[dict], meta: dict):
-    """One episode as a finalized one-episode LeRobot dataset, moved into shards/ atomically."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    index = meta["episode_index"]
-    tmp = cfg.out / "shards" / f".tmp-episode_{index:06d}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    dataset = LeRobotDataset.create(
-        repo_id=f"mstactile/shard_{index:06d}", fps=FPS, root=tmp, robot_type="panda_tactile",
-        features=features(cfg.wrist_camera_size, list(recorded_modes(cfg)), cfg.taxels, not cfg.images),
-        use_videos=not cfg.images)
-    for frame in frames:
-        dataset.add_frame(frame)
-    dataset.save_episode()
-    dataset.finalize()
-    (tmp / "mstactile_episode.json").write_text(json.dumps(meta))
-    tmp.rename(cfg.out / "shards" / f"episode_{index:06d}")
+def _stop_on_ctrl_c() -> threading.Event:
+    """Ctrl-C reaches every process of the group; a simulating process then drops its episode
+    in flight and tells its writer to finalize what it has, instead of dying mid-write."""
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    return stop
 
 
-def _quiet_writing():
-    import datasets
-
-    os.environ.setdefault("SVT_LOG", "1")  # the AV1 encoder's banner on every episode: errors only
-    datasets.disable_progress_bars()  # Hugging Face's per-episode "Map" bars would bury ours
+END_OF_RUN = -1  # on a writer's queue: finalize the shard in progress
 
 
-def simulate(cfg: CollectConfig, indices: list[int], episodes: mp.Queue | None, results: mp.Queue):
-    """A worker's simulating process: roll out `indices` in one env and hand each episode to
-    the worker's writing process, or, with `episodes` None, write it here."""
+def simulate(cfg: CollectConfig, runs: mp.Queue, episodes: mp.Queue):
+    """A worker's simulating process: take runs of episode indices until the queue says None,
+    put each finished episode in the journal and its index on the writer's queue."""
     from maniskill_tactile import make_cpu_env
 
+    stop = _stop_on_ctrl_c()
     env = make_cpu_env(**cfg.env_kwargs())
     policy = make_policy(cfg.policy, env.unwrapped, cfg.policy_noise)
-    _quiet_writing()
-    try:
-        for index in indices:
-            episode = rollout(cfg, env, policy, index)
-            if episodes is None:
-                write_shard(cfg, *episode)
-                results.put(episode[1])
-            else:
-                episodes.put(episode)
-        if episodes is not None:
-            episodes.put(None)
-    except KeyboardInterrupt:  # Ctrl-C reaches every process; the main process reports it
-        return
+    while not stop.is_set() and (run := runs.get()) is not None:
+        for index in run:
+            if not journal_path(cfg.out, index).is_file():  # else simulated before an interruption
+                episode = rollout(cfg, env, policy, index, stop)
+                if episode is None:
+                    break
+                save_to_journal(cfg.out, episode)
+            episodes.put(index)
+            if stop.is_set():
+                break
+        episodes.put(END_OF_RUN)
+    episodes.put(None)
     env.close()
 
 
 def write(cfg: CollectConfig, episodes: mp.Queue, results: mp.Queue):
-    """A worker's writing process. LeRobot's writing costs about as much CPU as simulating, so
-    where the cores allow it runs beside the simulation instead of after each episode."""
-    _quiet_writing()
-    try:
-        while (episode := episodes.get()) is not None:
-            write_shard(cfg, *episode)
-            results.put(episode[1])
-    except KeyboardInterrupt:
-        return
+    """A worker's writing process: each run's episodes, from the journal, into one shard. It
+    runs beside the simulation because LeRobot's writing (episode stats, parquet, AV1) costs
+    about a quarter of simulating; on Ctrl-C it writes what it was given, then stops."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # its simulating process says when to stop
+    prepare_lerobot_writing()
+    feats = features(cfg.wrist_camera_size, list(recorded_modes(cfg)), cfg.taxels, not cfg.images)
+    shard = None
+    while (index := episodes.get()) is not None:
+        if index == END_OF_RUN:
+            if shard is not None:
+                shard.commit()
+            shard = None
+            continue
+        episode = load_from_journal(cfg.out, index)
+        shard = shard or ShardWriter(cfg.out, index, feats, use_videos=not cfg.images)
+        shard.add(episode)
+        results.put(episode.meta)
 
 
 # ---------------------------------------------------------------- the job
@@ -237,53 +231,58 @@ def _prepare_output(cfg: CollectConfig) -> list[int]:
         if changed:
             raise ValueError(f"--resume: option {changed[0]!r} differs from the collection in {str(cfg.out)!r}")
         if (cfg.out / "meta" / "info.json").is_file():
-            have = sum(1 for _ in open(cfg.out / EPISODES_FILE))
+            have = sum(1 for _ in open(cfg.out / "meta" / EPISODES_FILE))
             raise ValueError(f"--resume: {str(cfg.out)!r} is already a finished dataset of {have} episodes")
-    (cfg.out / "shards").mkdir(parents=True, exist_ok=True)
+    for folder in ("shards", "journal"):
+        (cfg.out / folder).mkdir(parents=True, exist_ok=True)
     config_path.write_text(json.dumps(cfg.record(), indent=1))
-    for stale in (cfg.out / "shards").glob(".tmp-*"):  # episodes in flight when interrupted
+    for stale in (cfg.out / "shards").glob(".tmp-*"):  # shards in progress when killed
         shutil.rmtree(stale)
-    finished = {int(p.name.split("_")[1]) for p in (cfg.out / "shards").glob("episode_*")}
+    finished = {i for run in finished_shards(cfg.out).values() for i in run}
+    for index in finished & set(journaled(cfg.out)):  # killed between a shard's move and its cleanup
+        journal_path(cfg.out, index).unlink()
     return [i for i in range(cfg.episodes) if i not in finished]
 
 
-def merge_shards(out: Path) -> int:
-    """Merge the finished shards into one LeRobot dataset at `out`; returns the episode count."""
-    from lerobot.datasets.aggregate import aggregate_datasets
-
-    shards = sorted((out / "shards").glob("episode_*"))
-    merging = out / "merging"
-    shutil.rmtree(merging, ignore_errors=True)
-    aggregate_datasets(repo_ids=[f"mstactile/{p.name}" for p in shards], aggr_repo_id="mstactile/collection",
-                       roots=shards, aggr_root=merging)
-    episodes = [json.loads((p / "mstactile_episode.json").read_text()) for p in shards]
-    (merging / EPISODES_FILE).write_text("".join(json.dumps(e) + "\n" for e in episodes))
-    shutil.move(str(out / CONFIG_FILE), merging / "meta" / CONFIG_FILE)
-    for part in merging.iterdir():
-        part.rename(out / part.name)
-    merging.rmdir()
-    shutil.rmtree(out / "shards")
-    return len(episodes)
+def split_into_runs(todo: list[int], workers: int, longest: int) -> list[list[int]]:
+    """Runs of consecutive indices, at most `longest` and short enough that every worker gets one."""
+    length = max(1, min(longest, -(-len(todo) // workers)))
+    runs: list[list[int]] = []
+    for index in todo:
+        if runs and index == runs[-1][-1] + 1 and len(runs[-1]) < length:
+            runs[-1].append(index)
+        else:
+            runs.append([index])
+    return runs
 
 
 def run_collect(cfg: CollectConfig) -> int:
     validate(cfg)
     todo = _prepare_output(cfg)
-    print(f"collecting {len(todo)} of {cfg.episodes} episodes ({cfg.episodes - len(todo)} already done) "
+    from_journal = len(journaled(cfg.out))
+    print(f"collecting {len(todo)} of {cfg.episodes} episodes ({cfg.episodes - len(todo)} already done"
+          f"{f', {from_journal} to write from the journal' if from_journal else ''}) "
           f"with {cfg.workers} worker(s) into {cfg.out.resolve()}")
+    runs = split_into_runs(todo, cfg.workers, cfg.shard_episodes)
     ctx = mp.get_context("forkserver")
-    results, queues, processes = ctx.Queue(), [], []
-    start, frames, successes, completed = time.perf_counter(), 0, 0, False
-    workers = min(cfg.workers, len(todo))
-    separate_writers = (os.cpu_count() or 1) >= 2 * workers  # a core each, or writing waits anyway
-    for w in range(workers):
-        queues.append(ctx.Queue(maxsize=2) if separate_writers else None)  # <= 2 episodes wait
-        started = [ctx.Process(target=simulate, args=(cfg, todo[w::cfg.workers], queues[-1], results), daemon=True)]
-        if separate_writers:
-            started.append(ctx.Process(target=write, args=(cfg, queues[-1], results), daemon=True))
-        for process in started:
-            process.start()
-        processes += started
+    # torch, SAPIEN and ManiSkill imported once in the fork server (~3.5 s here) instead of in
+    # every process; LeRobot (~2.3 s) each writer imports while its simulation starts up
+    ctx.set_forkserver_preload([__name__, "maniskill_tactile.envs"])
+    run_queue, results, processes = ctx.Queue(), ctx.Queue(), []
+    for run in runs:
+        run_queue.put(run)
+    # a queue per worker from simulation to writing, at most 2 episodes ahead; kept referenced
+    # here, since a started Process drops its arguments before its child has unpickled them
+    episode_queues = [ctx.Queue(maxsize=2) for _ in range(min(cfg.workers, len(runs)))]
+    for episodes in episode_queues:
+        run_queue.put(None)
+        processes += [ctx.Process(target=simulate, args=(cfg, run_queue, episodes), daemon=True),
+                      ctx.Process(target=write, args=(cfg, episodes, results), daemon=True)]
+    for process in processes:
+        process.start()
+    import lerobot.datasets.aggregate  # noqa: F401  (the merge's ~2 s import, while the workers start)
+
+    start, frames, successes = time.perf_counter(), 0, 0
     try:
         with tqdm(total=len(todo), unit="ep", dynamic_ncols=True) as bar:
             for done in range(1, len(todo) + 1):
@@ -293,28 +292,38 @@ def run_collect(cfg: CollectConfig) -> int:
                 bar.set_postfix_str(f"{done / elapsed:.2f} ep/s, {frames / elapsed:.0f} frames/s, "
                                     f"success {successes / done:.0%}")
                 bar.update()
-        completed = True
     except RuntimeError as exc:  # a worker died; what it finished is on disk
+        _stop(processes, terminate=True)
         print(f"mstactile: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        kept = len(list((cfg.out / "shards").glob("episode_*")))
-        print(f"\nmstactile: interrupted; {kept} finished episodes kept in {cfg.out / 'shards'}; "
+        _stop(processes, terminate=False)  # the writers finalize what they have (see _stop_on_ctrl_c)
+        kept = sum(len(run) for run in finished_shards(cfg.out).values()) + len(journaled(cfg.out))
+        print(f"\nmstactile: interrupted; {kept} finished episodes kept in {cfg.out}; "
               "rerun with --resume to finish", file=sys.stderr)
         return 130
-    finally:
-        for process in processes:
-            if not completed:
-                process.terminate()
-            process.join()
-    episodes = merge_shards(cfg.out)
+    _stop(processes, terminate=False)
+    episodes = merge_shards(cfg.out, CONFIG_FILE)
     print(f"wrote a LeRobot dataset of {episodes} episodes to {cfg.out.resolve()} "
           f"({time.perf_counter() - start:.1f} s)")
     return 0
 
 
+def _stop(processes: list, terminate: bool, grace_s: float = 120.0):
+    """Wait for the processes (a writer stopping on Ctrl-C still finalizes its shard); kill those
+    still running after `grace_s` or, with `terminate`, at once."""
+    deadline = time.monotonic() + grace_s
+    for process in processes:
+        if terminate:
+            process.terminate()
+        process.join(max(0.0, deadline - time.monotonic()))
+        if process.is_alive():
+            process.kill()
+            process.join()
+
+
 def _next_result(results: mp.Queue, processes: list) -> dict:
-    """The next finished episode; raises if a worker died (its finished shards stay on disk)."""
+    """The next written episode; raises if a process died (what it finished is on disk)."""
     while True:
         try:
             return results.get(timeout=1.0)

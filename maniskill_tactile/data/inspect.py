@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import tyro  # noqa: E402
 
-from maniskill_tactile.data.collect import EPISODES_FILE  # noqa: E402
+from maniskill_tactile.data.shards import EPISODES_FILE  # noqa: E402
 from maniskill_tactile.data.schema import TACTILE_FIELD_SHAPE, WRIST_KEY  # noqa: E402
 
 
@@ -43,8 +43,8 @@ def run_inspect(cfg: InspectConfig) -> int:
     if cfg.frames < 1:
         raise ValueError(f"--frames={cfg.frames} is not allowed; it must be >= 1")
     dataset = load(cfg.dataset)
-    episodes = [json.loads(line) for line in open(cfg.dataset / EPISODES_FILE)] \
-        if (cfg.dataset / EPISODES_FILE).is_file() else []
+    episodes = [json.loads(line) for line in open(cfg.dataset / "meta" / EPISODES_FILE)] \
+        if (cfg.dataset / "meta" / EPISODES_FILE).is_file() else []
     print(f"dataset {cfg.dataset.resolve()}: LeRobot {dataset.meta.info['codebase_version']}, {dataset.fps} fps")
     print(f"  episodes {dataset.num_episodes}, frames {dataset.num_frames}")
     if episodes:

@@ -1,0 +1,157 @@
+"""Where a collection's episodes live on disk until the final merge.
+
+OUT/journal/episode_000042.npz   a finished episode's arrays, written atomically right after it
+                                 is simulated: what survives a kill -9 of a shard in progress
+OUT/shards/episodes_000040-000059/
+                                 a finalized LeRobot dataset of consecutive episodes, moved into
+                                 place atomically; its episodes then leave the journal
+
+A shard holds several episodes because LeRobot's fixed cost per dataset (creating, finalizing,
+and above all loading it again in `aggregate_datasets`, ~0.4 s) is as large as writing an
+episode. At the end the shards, in episode order, are merged with LeRobot's `aggregate_datasets`.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import shutil
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from maniskill_tactile.data.schema import FPS
+
+EPISODES_FILE = "mstactile_episodes.jsonl"  # our per-episode metadata, in each shard and in OUT/meta
+
+
+@dataclass
+class Episode:
+    """One collected episode: every LeRobot feature stacked over its frames, plus metadata."""
+
+    arrays: dict[str, np.ndarray]
+    task: str
+    meta: dict
+
+    @property
+    def index(self) -> int:
+        return self.meta["episode_index"]
+
+    def frames(self):
+        """The LeRobot frames (`add_frame` takes one dict per step)."""
+        for t in range(self.meta["frames"]):
+            yield {**{key: value[t] for key, value in self.arrays.items()}, "task": self.task}
+
+
+# ---------------------------------------------------------------- journal
+def journal_path(out: Path, index: int) -> Path:
+    return out / "journal" / f"episode_{index:06d}.npz"
+
+
+def save_to_journal(out: Path, episode: Episode):
+    buffer = io.BytesIO()
+    np.savez(buffer, **episode.arrays, _task=np.array(episode.task), _meta=np.array(json.dumps(episode.meta)))
+    path = journal_path(out, episode.index)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_bytes(buffer.getvalue())
+    os.replace(tmp, path)
+
+
+def load_from_journal(out: Path, index: int) -> Episode | None:
+    path = journal_path(out, index)
+    if not path.is_file():
+        return None
+    with np.load(path) as data:
+        arrays = {key: data[key] for key in data.files if not key.startswith("_")}
+        return Episode(arrays, str(data["_task"]), json.loads(str(data["_meta"])))
+
+
+def journaled(out: Path) -> list[int]:
+    return sorted(int(p.stem.split("_")[1]) for p in (out / "journal").glob("episode_*.npz"))
+
+
+# ---------------------------------------------------------------- shards
+def finished_shards(out: Path) -> dict[Path, range]:
+    """Finalized shards in episode order, each with the episode indices it holds."""
+    shards = {}
+    for path in (out / "shards").glob("episodes_*"):
+        first, last = (int(i) for i in path.name.split("_")[1].split("-"))
+        shards[path] = range(first, last + 1)
+    return dict(sorted(shards.items(), key=lambda item: item[1].start))
+
+
+class ShardWriter:
+    """Consecutive episodes into one LeRobot dataset: `add` one or more, then `commit` once."""
+
+    def __init__(self, out: Path, first: int, features: dict, use_videos: bool):
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        self.out, self.episodes = out, []
+        self.tmp = out / "shards" / f".tmp-{first:06d}"
+        shutil.rmtree(self.tmp, ignore_errors=True)
+        # streaming encoding: frames go to the AV1 encoder (a thread) as they are added, instead
+        # of to temporary PNGs read back for encoding and stats
+        self.dataset = LeRobotDataset.create(repo_id=f"mstactile/shard_{first:06d}", fps=FPS, root=self.tmp,
+                                             robot_type="panda_tactile", features=features, use_videos=use_videos,
+                                             streaming_encoding=use_videos)
+
+    def add(self, episode: Episode):
+        for frame in episode.frames():
+            self.dataset.add_frame(frame)
+        self.dataset.save_episode()
+        self.episodes.append(episode.meta)
+
+    def commit(self):
+        """Finalize, move into shards/ under the name of its episode range, drop those episodes
+        from the journal."""
+        self.dataset.finalize()
+        (self.tmp / EPISODES_FILE).write_text("".join(json.dumps(e) + "\n" for e in self.episodes))
+        first, last = self.episodes[0]["episode_index"], self.episodes[-1]["episode_index"]
+        self.tmp.rename(self.out / "shards" / f"episodes_{first:06d}-{last:06d}")
+        for meta in self.episodes:
+            journal_path(self.out, meta["episode_index"]).unlink(missing_ok=True)
+
+
+def merge_shards(out: Path, config_file: str) -> int:
+    """Merge the finished shards into one LeRobot dataset at `out`; returns the episode count."""
+    from lerobot.datasets.aggregate import aggregate_datasets
+
+    shards = list(finished_shards(out))
+    merging = out / "merging"
+    shutil.rmtree(merging, ignore_errors=True)
+    aggregate_datasets(repo_ids=[f"mstactile/{p.name}" for p in shards], aggr_repo_id="mstactile/collection",
+                       roots=shards, aggr_root=merging)
+    lines = "".join((p / EPISODES_FILE).read_text() for p in shards)
+    (merging / "meta" / EPISODES_FILE).write_text(lines)
+    shutil.move(str(out / config_file), merging / "meta" / config_file)
+    for part in merging.iterdir():
+        part.rename(out / part.name)
+    merging.rmdir()
+    shutil.rmtree(out / "shards")
+    shutil.rmtree(out / "journal", ignore_errors=True)
+    return lines.count("\n")
+
+
+def _embed_images_batched(dataset):
+    """LeRobot 0.4.4's `embed_images` maps `embed_table_storage` row by row (~3 ms a frame, even
+    for a dataset whose only image feature is a video); the same table-level function over
+    batches of rows gives the same table at a fraction of the cost."""
+    from datasets.table import embed_table_storage
+
+    format_ = dataset.format
+    return dataset.with_format("arrow").map(embed_table_storage, batched=True).with_format(**format_)
+
+
+def prepare_lerobot_writing():
+    """Quiet per-episode output and the faster image embedding, in a writing process."""
+    import datasets
+    from lerobot.datasets import lerobot_dataset
+
+    lerobot_dataset.embed_images = _embed_images_batched  # see _embed_images_batched
+    datasets.disable_progress_bars()  # Hugging Face's per-episode "Map" bars would bury ours
+    # the stats of bool features (next.done, next.success) warn once per process; they are right
+    warnings.filterwarnings("ignore", "Converting input from bool", RuntimeWarning)
+    os.environ.setdefault("SVT_LOG", "1")  # the AV1 encoder's banner on every episode: errors only
