@@ -53,22 +53,27 @@ def collect(workers: int, images: bool, episodes: int = EPISODES) -> tuple[float
 
 def main():
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    # the shared VMs this runs on drift by 10-20% within minutes: bare stepping is measured
-    # before and after the collections, and the ratio taken to the mean
-    before = bare_frames_per_second()
+    # The shared VMs this runs on drift by up to 30% within minutes, so bare stepping is measured
+    # before, between and after the two collections, and each collection is compared with the
+    # mean of the bare runs on either side of it; the worker scaling is corrected the same way.
+    bare = [bare_frames_per_second()]
     one, video_mb = collect(workers=1, images=False)
+    bare.append(bare_frames_per_second())
     two, _ = collect(workers=2, images=False)
-    after = bare_frames_per_second()
-    bare = (before + after) / 2
+    bare.append(bare_frames_per_second())
     _, image_mb = collect(workers=1, images=True, episodes=3)
-    print(f"bare env stepping, scripted policy: {bare:.1f} frames/s (before {before:.1f}, after {after:.1f})")
-    print(f"collect, 1 worker, video:  {one:.1f} frames/s end to end; ratio to bare {one / bare:.2f} (target >= 0.8)")
-    print(f"collect, 2 workers, video: {two:.1f} frames/s; 2 workers / 1 = {two / one:.2f} (target >= 1.6)")
+    bare_one, bare_two = (bare[0] + bare[1]) / 2, (bare[1] + bare[2]) / 2
+    scaling = (two / bare_two) / (one / bare_one)
+    print(f"bare env stepping, scripted policy: {', '.join(f'{b:.1f}' for b in bare)} frames/s "
+          "(before, between, after)")
+    print(f"collect, 1 worker, video:  {one:.1f} frames/s end to end; ratio to bare {one / bare_one:.2f} (target >= 0.8)")
+    print(f"collect, 2 workers, video: {two:.1f} frames/s; 2 workers / 1 = {two / one:.2f}, "
+          f"drift-corrected {scaling:.2f} (target >= 1.6)")
     print(f"size per 1000 frames: video {video_mb:.2f} MB, PNG images {image_mb:.2f} MB")
     out = Path(__file__).parent / "results" / "collect.json"
     out.parent.mkdir(exist_ok=True)
-    out.write_text(json.dumps(dict(episodes=EPISODES, bare_fps=bare, bare_fps_before=before, bare_fps_after=after,
-                                   collect_1_fps=one, collect_2_fps=two,
+    out.write_text(json.dumps(dict(episodes=EPISODES, bare_fps=bare, collect_1_fps=one, collect_2_fps=two,
+                                   ratio_1_to_bare=one / bare_one, scaling_2_to_1=scaling,
                                    video_mb_per_1000=video_mb, image_mb_per_1000=image_mb), indent=1))
     print(f"wrote {out}")
 
