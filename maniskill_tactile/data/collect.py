@@ -226,8 +226,8 @@ def _prepare_output(cfg: CollectConfig) -> list[int]:
     if cfg.resume:
         if not config_path.is_file():
             raise ValueError(f"--resume: {str(cfg.out)!r} holds no collection to resume ({CONFIG_FILE} missing)")
-        recorded = json.loads(config_path.read_text())
-        changed = sorted(k for k in set(recorded) | set(cfg.record()) if recorded.get(k) != cfg.record().get(k))
+        recorded, requested = json.loads(config_path.read_text()), cfg.record()
+        changed = sorted(k for k in set(recorded) | set(requested) if recorded.get(k) != requested.get(k))
         if changed:
             raise ValueError(f"--resume: option {changed[0]!r} differs from the collection in {str(cfg.out)!r}")
         if (cfg.out / "meta" / "info.json").is_file():

@@ -13,7 +13,6 @@ episode. At the end the shards, in episode order, are merged with LeRobot's `agg
 
 from __future__ import annotations
 
-import io
 import json
 import os
 import shutil
@@ -52,19 +51,15 @@ def journal_path(out: Path, index: int) -> Path:
 
 
 def save_to_journal(out: Path, episode: Episode):
-    buffer = io.BytesIO()
-    np.savez(buffer, **episode.arrays, _task=np.array(episode.task), _meta=np.array(json.dumps(episode.meta)))
     path = journal_path(out, episode.index)
     tmp = path.with_suffix(".tmp")
-    tmp.write_bytes(buffer.getvalue())
+    with open(tmp, "wb") as file:  # a file object: np.savez would append .npz to a path
+        np.savez(file, **episode.arrays, _task=np.array(episode.task), _meta=np.array(json.dumps(episode.meta)))
     os.replace(tmp, path)
 
 
-def load_from_journal(out: Path, index: int) -> Episode | None:
-    path = journal_path(out, index)
-    if not path.is_file():
-        return None
-    with np.load(path) as data:
+def load_from_journal(out: Path, index: int) -> Episode:
+    with np.load(journal_path(out, index)) as data:
         arrays = {key: data[key] for key in data.files if not key.startswith("_")}
         return Episode(arrays, str(data["_task"]), json.loads(str(data["_meta"])))
 
