@@ -10,7 +10,8 @@ SUDO=""
 [ "$(id -u)" = 0 ] || SUDO="sudo"
 codename=$(. /etc/os-release && echo "${VERSION_CODENAME:-}")
 
-installed_version() { dpkg-query -W -f='${db:Status-Status} ${Version}' "$1" 2>/dev/null | awk '$1=="installed"{print $2}'; }
+# the installed version of a package, or nothing (dpkg-query fails for a package it never saw)
+installed_version() { { dpkg-query -W -f='${db:Status-Status} ${Version}' "$1" 2>/dev/null || true; } | awk '$1=="installed"{print $2}'; }
 
 apt_updated=0
 apt_install() {

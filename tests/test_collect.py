@@ -14,6 +14,7 @@ import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from maniskill_tactile import make_cpu_env
+from maniskill_tactile.data.collect import split_into_runs
 from maniskill_tactile.data.policies import ScriptedPolicy
 
 MSTACTILE = str(Path(sys.executable).with_name("mstactile"))
@@ -180,6 +181,19 @@ def test_bad_arguments_exit_2_with_one_line(args, message, tmp_path):
     assert result.returncode == 2, result.stderr
     assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "ds").exists()
+
+
+@pytest.mark.parametrize("todo, workers, longest, lengths", [
+    (range(100), 2, 20, [17, 17, 17, 17, 17, 15]),  # 3 runs each, not 3 and 2 of 20
+    (range(100), 1, 20, [20] * 5),
+    (range(3), 2, 20, [2, 1]),  # every worker gets one
+    ([0, 1, 2, 5, 6, 7, 8, 9], 2, 20, [3, 4, 1]),  # resuming: a run never spans a gap
+])
+def test_runs_share_the_episodes_evenly(todo, workers, longest, lengths):
+    runs = split_into_runs(list(todo), workers, longest)
+    assert [len(r) for r in runs] == lengths
+    assert [i for r in runs for i in r] == list(todo)
+    assert all(r == list(range(r[0], r[0] + len(r))) for r in runs)
 
 
 def test_inspect_refuses_a_folder_that_is_no_dataset(tmp_path):

@@ -30,8 +30,7 @@ from tqdm import tqdm
 from maniskill_tactile.data.policies import POLICIES, make_policy
 from maniskill_tactile.data.schema import WRIST_KEY, features, tactile_key
 from maniskill_tactile.data.shards import (EPISODES_FILE, Episode, ShardWriter, finished_shards, journal_path,
-                                           journaled, load_from_journal, merge_shards, prepare_lerobot_writing,
-                                           save_to_journal)
+                                           journaled, load_from_journal, merge_shards, save_to_journal)
 from maniskill_tactile.objects import resolve_object
 from maniskill_tactile.objects.splits import expand_objects, split_names
 from maniskill_tactile.tactile import TactileSpec
@@ -117,18 +116,15 @@ def validate(cfg: CollectConfig):
 
 
 # ---------------------------------------------------------------- workers
-def _observation(base, obs, specs: dict[str, TactileSpec]) -> dict:
-    """The recorded features of the current state (before the action)."""
-    field_ = base.tactile_field()
-    frame = {
+def _observation(base, obs) -> dict:
+    """The recorded features of the current state (before the action); the tactile modes are
+    derived from the field once per episode, in `rollout`."""
+    return {
         WRIST_KEY: obs["sensor_data"]["hand_camera"]["rgb"][0],
         "observation.state": torch.cat([base.agent.tcp.pose.raw_pose[0], obs["agent"]["gripper_width"][0, -1:]]),
-        "observation.tactile": field_[0].reshape(-1),
+        "observation.tactile": base.tactile_field()[0],
         "observation.environment_state": torch.cat([base.obj.pose.raw_pose[0], base.noisy_object_pose()[0]]),
     }
-    for mode, spec in specs.items():
-        frame[tactile_key(mode)] = spec.features(field_)[0]
-    return frame
 
 
 def rollout(cfg: CollectConfig, env, policy, index: int, stop: threading.Event | None = None) -> Episode | None:
@@ -137,18 +133,22 @@ def rollout(cfg: CollectConfig, env, policy, index: int, stop: threading.Event |
     seed, object_index = cfg.seed + index, index % len(cfg.object_ids)
     obs, _ = base.reset(seed=seed, options=dict(reconfigure=True, object_index=object_index))
     policy.reset(seed)
-    specs = recorded_modes(cfg)
     frames, done = [], False
     while not done:
         if stop is not None and stop.is_set():
             return None
-        observed = _observation(base, obs, specs)
+        observed = _observation(base, obs)
         action = policy.act(obs)
         obs, reward, terminated, truncated, info = base.step(action)
         done = bool(terminated[0] | truncated[0])
         frames.append({**observed, "action": action[0], "next.reward": reward[:1].float(),
                        "next.done": torch.tensor([done]), "next.success": info["success"][:1]})
-    arrays = {key: torch.stack([f[key] for f in frames]).cpu().numpy() for key in frames[0]}
+    stacked = {key: torch.stack([f[key] for f in frames]) for key in frames[0]}
+    field = stacked.pop("observation.tactile")  # (T, 2, 50, 3)
+    stacked["observation.tactile"] = field.flatten(1)
+    for mode, spec in recorded_modes(cfg).items():
+        stacked[tactile_key(mode)] = spec.features(field)
+    arrays = {key: a.cpu().numpy() for key, a in stacked.items()}
     arrays = {key: a.astype(np.float32) if a.dtype.kind == "f" else a for key, a in arrays.items()}
     meta = dict(episode_index=index, object=cfg.object_ids[object_index], seed=seed,
                 success=bool(info["success"][0]), grasp_reward=float(info["grasp_reward"][0]),
@@ -199,6 +199,8 @@ def write(cfg: CollectConfig, episodes: mp.Queue, results: mp.Queue):
     """A worker's writing process: each run's episodes, from the journal, into one shard. It
     runs beside the simulation because LeRobot's writing (episode stats, parquet, AV1) costs
     about a quarter of simulating; on Ctrl-C it writes what it was given, then stops."""
+    from maniskill_tactile.data.lerobot_patches import prepare_lerobot_writing
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # its simulating process says when to stop
     prepare_lerobot_writing()
     feats = features(cfg.wrist_camera_size, list(recorded_modes(cfg)), cfg.taxels, not cfg.images)
@@ -245,8 +247,12 @@ def _prepare_output(cfg: CollectConfig) -> list[int]:
 
 
 def split_into_runs(todo: list[int], workers: int, longest: int) -> list[list[int]]:
-    """Runs of consecutive indices, at most `longest` and short enough that every worker gets one."""
-    length = max(1, min(longest, -(-len(todo) // workers)))
+    """Runs of consecutive indices, at most `longest` long and of equal length, as many as a
+    multiple of `workers`: the workers take runs from one queue, so they end together instead
+    of one simulating the last run alone (100 episodes in 5 runs of 20 gave one of 2 workers
+    60 episodes to simulate and the other 40)."""
+    runs_per_worker = -(-len(todo) // (workers * longest))
+    length = max(1, -(-len(todo) // (workers * runs_per_worker)))
     runs: list[list[int]] = []
     for index in todo:
         if runs and index == runs[-1][-1] + 1 and len(runs[-1]) < length:
@@ -264,7 +270,7 @@ def run_collect(cfg: CollectConfig) -> int:
           f"{f', {from_journal} to write from the journal' if from_journal else ''}) "
           f"with {cfg.workers} worker(s) into {cfg.out.resolve()}")
     runs = split_into_runs(todo, cfg.workers, cfg.shard_episodes)
-    ctx = mp.get_context("forkserver")
+    ctx = mp.get_context("forkserver")  # not fork: the caller may hold a renderer (a forked child hangs)
     # torch, SAPIEN and ManiSkill imported once in the fork server (~3.5 s here) instead of in
     # every process; LeRobot (~2.3 s) each writer imports while its simulation starts up
     ctx.set_forkserver_preload([__name__, "maniskill_tactile.envs"])

@@ -16,7 +16,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -88,10 +87,12 @@ class ShardWriter:
         self.tmp = out / "shards" / f".tmp-{first:06d}"
         shutil.rmtree(self.tmp, ignore_errors=True)
         # streaming encoding: frames go to the AV1 encoder (a thread) as they are added, instead
-        # of to temporary PNGs read back for encoding and stats
+        # of to temporary PNGs read back for encoding and stats. Its queue is unbounded because
+        # LeRobot drops a frame (logging a warning) when the encoder is 0.1 s behind a full
+        # queue; it holds at most one episode's frames, which are in memory anyway.
         self.dataset = LeRobotDataset.create(repo_id=f"mstactile/shard_{first:06d}", fps=FPS, root=self.tmp,
                                              robot_type="panda_tactile", features=features, use_videos=use_videos,
-                                             streaming_encoding=use_videos)
+                                             streaming_encoding=use_videos, encoder_queue_maxsize=0)
 
     def add(self, episode: Episode):
         for frame in episode.frames():
@@ -128,25 +129,3 @@ def merge_shards(out: Path, config_file: str) -> int:
     shutil.rmtree(out / "shards")
     shutil.rmtree(out / "journal", ignore_errors=True)
     return lines.count("\n")
-
-
-def _embed_images_batched(dataset):
-    """LeRobot 0.4.4's `embed_images` maps `embed_table_storage` row by row (~3 ms a frame, even
-    for a dataset whose only image feature is a video); the same table-level function over
-    batches of rows gives the same table at a fraction of the cost."""
-    from datasets.table import embed_table_storage
-
-    format_ = dataset.format
-    return dataset.with_format("arrow").map(embed_table_storage, batched=True).with_format(**format_)
-
-
-def prepare_lerobot_writing():
-    """Quiet per-episode output and the faster image embedding, in a writing process."""
-    import datasets
-    from lerobot.datasets import lerobot_dataset
-
-    lerobot_dataset.embed_images = _embed_images_batched  # see _embed_images_batched
-    datasets.disable_progress_bars()  # Hugging Face's per-episode "Map" bars would bury ours
-    # the stats of bool features (next.done, next.success) warn once per process; they are right
-    warnings.filterwarnings("ignore", "Converting input from bool", RuntimeWarning)
-    os.environ.setdefault("SVT_LOG", "1")  # the AV1 encoder's banner on every episode: errors only
