@@ -74,13 +74,15 @@ class VectorizedQuantileStats(compute_stats.RunningQuantileStats):
                 self._build_histograms()
             super().update(batch)
             return
-        # LeRobot's first update, in the same operations, less the histograms
+        # LeRobot's first update, less the histograms. It sets the means, then applies its
+        # running update with the same batch: x + (x - x) * 1.0, kept since it turns -0.0 into
+        # 0.0 and inf into nan
         batch = batch.reshape(-1, batch.shape[-1])
-        self._mean, self._mean_of_squares = np.mean(batch, axis=0), np.mean(batch**2, axis=0)
+        mean, mean_of_squares = np.mean(batch, axis=0), np.mean(batch**2, axis=0)
+        self._mean = mean + (mean - mean) * 1.0
+        self._mean_of_squares = mean_of_squares + (mean_of_squares - mean_of_squares) * 1.0
         self._min, self._max = np.min(batch, axis=0), np.max(batch, axis=0)
         self._count = len(batch)
-        self._mean += (np.mean(batch, axis=0) - self._mean) * (len(batch) / self._count)
-        self._mean_of_squares += (np.mean(batch**2, axis=0) - self._mean_of_squares) * (len(batch) / self._count)
         self._only_batch = batch
 
     def _edges(self) -> np.ndarray:
