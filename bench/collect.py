@@ -13,8 +13,24 @@ EPISODES = 100  # a small collection (10 per object); start-up (~10 s: imports, 
 OBJECTS = ("train10",)
 
 
-def bare_frames_per_second(episodes: int = 40) -> float:
-    """The scripted policy in one CPU env, nothing recorded (env creation not timed)."""
+def cpu_steal() -> tuple[int, int]:
+    """(stolen, all) CPU time so far, in jiffies of all CPUs: the time the hypervisor gave this
+    VM's CPUs to other guests, which slows everything measured here (Linux; (0, 0) elsewhere)."""
+    try:
+        times = [int(v) for v in open("/proc/stat").readline().split()[1:9]]
+    except OSError:
+        return 0, 0
+    return times[7], sum(times)
+
+
+def stolen_share(before: tuple[int, int]) -> float:
+    stolen, total = (now - then for now, then in zip(cpu_steal(), before))
+    return stolen / total if total else 0.0
+
+
+def bare_frames_per_second(episodes: int = 40) -> tuple[float, float]:
+    """(frames/s, CPU share stolen meanwhile) of the scripted policy in one CPU env, nothing
+    recorded (env creation not timed)."""
     from maniskill_tactile import make_cpu_env
     from maniskill_tactile.data.collect import CollectConfig, validate
     from maniskill_tactile.data.policies import ScriptedPolicy
@@ -23,7 +39,7 @@ def bare_frames_per_second(episodes: int = 40) -> float:
     validate(cfg)
     env = make_cpu_env(**cfg.env_kwargs())
     base, policy, frames = env.unwrapped, ScriptedPolicy(env.unwrapped), 0
-    start = time.perf_counter()
+    start, steal = time.perf_counter(), cpu_steal()
     for i in range(episodes):
         obs, _ = base.reset(seed=i, options=dict(reconfigure=True, object_index=i % len(cfg.object_ids)))
         policy.reset(i)
@@ -33,22 +49,23 @@ def bare_frames_per_second(episodes: int = 40) -> float:
             done, frames = bool(terminated[0]), frames + 1
     elapsed = time.perf_counter() - start
     env.close()
-    return frames / elapsed
+    return frames / elapsed, stolen_share(steal)
 
 
-def collect(workers: int, images: bool, episodes: int = EPISODES) -> tuple[float, float]:
-    """(frames/s end to end, MB per 1000 frames) of one `mstactile collect` run."""
+def collect(workers: int, images: bool, episodes: int = EPISODES) -> tuple[float, float, float]:
+    """(frames/s end to end, MB per 1000 frames, CPU share stolen meanwhile) of one
+    `mstactile collect` run."""
     from maniskill_tactile.data.collect import CollectConfig, run_collect
 
     out = Path(tempfile.mkdtemp(prefix="mstactile-bench-")) / "ds"
     cfg = CollectConfig(out=out, objects=OBJECTS, episodes=episodes, workers=workers, images=images)
-    start = time.perf_counter()
+    start, steal = time.perf_counter(), cpu_steal()
     run_collect(cfg)
-    elapsed = time.perf_counter() - start
+    elapsed, stolen = time.perf_counter() - start, stolen_share(steal)
     frames = sum(json.loads(line)["frames"] for line in open(out / "meta" / "mstactile_episodes.jsonl"))
     size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file()) / 1e6
     shutil.rmtree(out.parent)
-    return frames / elapsed, size / frames * 1000
+    return frames / elapsed, size / frames * 1000, stolen
 
 
 def main():
@@ -56,25 +73,31 @@ def main():
     # The shared VMs this runs on drift by up to 30% within minutes, so bare stepping is measured
     # before, between and after the two collections, and each collection is compared with the
     # mean of the bare runs on either side of it; the worker scaling is corrected the same way.
+    # The hypervisor's share of the CPUs ("steal") is printed beside each figure: it reached 25%
+    # in some runs, which no comparison here survives.
     bare = [bare_frames_per_second()]
-    one, video_mb = collect(workers=1, images=False)
+    one, video_mb, one_steal = collect(workers=1, images=False)
     bare.append(bare_frames_per_second())
-    two, _ = collect(workers=2, images=False)
+    two, _, two_steal = collect(workers=2, images=False)
     bare.append(bare_frames_per_second())
-    _, image_mb = collect(workers=1, images=True, episodes=3)
-    bare_one, bare_two = (bare[0] + bare[1]) / 2, (bare[1] + bare[2]) / 2
+    _, image_mb, _ = collect(workers=1, images=True, episodes=3)
+    fps = [b for b, _ in bare]
+    bare_one, bare_two = (fps[0] + fps[1]) / 2, (fps[1] + fps[2]) / 2
     scaling = (two / bare_two) / (one / bare_one)
-    print(f"bare env stepping, scripted policy: {', '.join(f'{b:.1f}' for b in bare)} frames/s "
-          "(before, between, after)")
-    print(f"collect, 1 worker, video:  {one:.1f} frames/s end to end; ratio to bare {one / bare_one:.2f} (target >= 0.8)")
-    print(f"collect, 2 workers, video: {two:.1f} frames/s; 2 workers / 1 = {two / one:.2f}, "
+    print(f"bare env stepping, scripted policy: {', '.join(f'{b:.1f}' for b in fps)} frames/s "
+          f"(before, between, after; steal {', '.join(f'{s:.0%}' for _, s in bare)})")
+    print(f"collect, 1 worker, video:  {one:.1f} frames/s end to end (steal {one_steal:.0%}); "
+          f"ratio to bare {one / bare_one:.2f} (target >= 0.8)")
+    print(f"collect, 2 workers, video: {two:.1f} frames/s (steal {two_steal:.0%}); 2 workers / 1 = {two / one:.2f}, "
           f"drift-corrected {scaling:.2f} (target >= 1.6)")
     print(f"size per 1000 frames: video {video_mb:.2f} MB, PNG images {image_mb:.2f} MB")
     out = Path(__file__).parent / "results" / "collect.json"
     out.parent.mkdir(exist_ok=True)
-    out.write_text(json.dumps(dict(episodes=EPISODES, bare_fps=bare, collect_1_fps=one, collect_2_fps=two,
-                                   ratio_1_to_bare=one / bare_one, scaling_2_to_1=scaling,
-                                   video_mb_per_1000=video_mb, image_mb_per_1000=image_mb), indent=1))
+    out.write_text(json.dumps(dict(episodes=EPISODES, bare_fps=fps, bare_steal=[s for _, s in bare],
+                                   collect_1_fps=one, collect_1_steal=one_steal, collect_2_fps=two,
+                                   collect_2_steal=two_steal, ratio_1_to_bare=one / bare_one,
+                                   scaling_2_to_1=scaling, video_mb_per_1000=video_mb,
+                                   image_mb_per_1000=image_mb), indent=1))
     print(f"wrote {out}")
 
 

@@ -1,6 +1,7 @@
 """The CPU path: one unbatched numpy gymnasium env per process, vectorized over processes."""
 
 import gc
+import os
 
 import gymnasium as gym
 import torch
@@ -17,6 +18,11 @@ def make_cpu_env(**kwargs) -> gym.Env:
     # One env per process: torch's intra-op threads only contend with the software renderer's
     # (measured: ~15% more steps/s with one thread on 2 cores).
     torch.set_num_threads(1)
+    # Likewise Mesa's software Vulkan: it rasterizes on a thread per core unless LP_NUM_THREADS
+    # says otherwise (read when the renderer starts). At the wrist camera's size the threads
+    # mostly wait on each other: one process on 2 cores used 17% more CPU for the same frames/s
+    # with them, and took that from the collector's writing process. 0 renders in the caller.
+    os.environ.setdefault("LP_NUM_THREADS", "0")
     env = gym.make(ENV_ID, num_envs=1, sim_backend="physx_cpu", **kwargs)
     # ManiSkill runs a full gc.collect() on every reconfiguring reset (one per episode here, to
     # load its object): ~0.15 s over the ~10^6 objects that torch, SAPIEN and the renderer keep

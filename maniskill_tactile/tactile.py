@@ -16,9 +16,11 @@ Modes per finger: B touch (|f| > threshold), M |f|, V f (3D), BK/MK/VK the same 
 the K-taxel layout, E nothing; combine with "+", e.g. "VK+V".
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import torch
+
+from mani_skill.utils.geometry.rotation_conversions import quaternion_to_matrix
 
 from maniskill_tactile.objects.geometry import SURFACE_SPACING
 from maniskill_tactile.robot.taxels import TAXEL_REGIONS
@@ -77,6 +79,52 @@ class TactileSpec:
         if not out:
             return field.new_zeros((n, 0))
         return torch.cat(out, dim=1).float()
+
+
+@dataclass(frozen=True)
+class TouchState:
+    """The physics state a taxel field is computed from, batched over B: the envs of a step, or
+    the steps of one env's episode (the collector records one per step and computes the
+    episode's fields at once, ~8x cheaper than step by step). Poses are ManiSkill raw poses,
+    (x, y, z, qw, qx, qy, qz) in the world frame."""
+
+    net_force: torch.Tensor  # (B, 2, 3) each finger's net contact force, world frame
+    hand_pose: torch.Tensor  # (B, 7) the TCP
+    finger_poses: torch.Tensor  # (B, 2, 7)
+    object_pose: torch.Tensor  # (B, 7)
+
+    @classmethod
+    def cat(cls, states: list["TouchState"]) -> "TouchState":
+        return cls(*(torch.cat([getattr(s, f.name) for s in states]) for f in fields(cls)))
+
+
+def tactile_field(
+    state: TouchState,
+    sensing_points: torch.Tensor,
+    surface_points: torch.Tensor,
+    surface_normals: torch.Tensor,
+) -> torch.Tensor:
+    """(B, 2, 50, 3) per-taxel force in the hand frame (zero where a finger touches nothing).
+
+    sensing_points: (2, 50, 3) the taxels' sensing points, each finger's frame.
+    surface_points, surface_normals: (B, P, 3) the object's surface samples, object frame.
+    """
+    b = state.net_force.shape[0]
+    field = state.net_force.new_zeros((b, *sensing_points.shape))
+    rows = (state.net_force.norm(dim=-1).amax(dim=-1) > 0).nonzero()[:, 0]
+    if len(rows) == 0:
+        return field
+    hand = quaternion_to_matrix(state.hand_pose[rows, 3:])
+    force_hand = torch.einsum("nji,nfj->nfi", hand, state.net_force[rows])
+    fingers = state.finger_poses[rows]
+    points = torch.einsum("nfij,fpj->nfpi", quaternion_to_matrix(fingers[..., 3:]), sensing_points)
+    points = points + fingers[:, :, None, :3]
+    obj = state.object_pose[rows]
+    obj_rotation = quaternion_to_matrix(obj[:, 3:])
+    surface = torch.einsum("nij,npj->npi", obj_rotation, surface_points[rows]) + obj[:, None, :3]
+    normals = torch.einsum("nij,npj->npi", obj_rotation, surface_normals[rows])
+    field[rows] = taxel_field(force_hand, taxel_weights(points, surface, normals))
+    return field
 
 
 def taxel_weights(

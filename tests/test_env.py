@@ -4,12 +4,14 @@ import cv2
 import gymnasium as gym
 import numpy as np
 import pytest
+import sapien
 import torch
 from gymnasium.utils.env_checker import check_env
 
 from maniskill_tactile import make_cpu_env, make_cpu_vec_env
 from maniskill_tactile.envs import TactileGraspEnv
-from maniskill_tactile.tactile import TactileSpec
+from maniskill_tactile.scripted import ScriptedGrasp
+from maniskill_tactile.tactile import TactileSpec, TouchState
 from conftest import scripted_episode
 
 
@@ -61,6 +63,29 @@ def test_same_seed_same_first_observation():
     assert image(a).tobytes() != image(c).tobytes()  # another seed, another table and light
 
 
+def test_zero_brdf_table_renders_the_same_pixels():
+    """The wrist camera (given the zero BRDF table, see envs/rendering.py) and a plain SAPIEN
+    camera at its pose (computing SAPIEN's default table) take the same picture."""
+    env = gym.make("TactileGrasp-v1", objects=["box:0.04x0.04x0.05"], obs_mode="rgb")
+    env.reset(seed=3)
+    base = env.unwrapped
+    wrist = base._sensors["hand_camera"].camera._render_cameras[0]
+    plain = sapien.render.RenderCameraComponent(wrist.width, wrist.height)
+    plain.set_perspective_parameters(wrist.near, wrist.far, wrist.fx, wrist.fy, wrist.cx, wrist.cy, wrist.skew)
+    mount = sapien.Entity()
+    mount.add_component(plain)
+    mount.set_pose(wrist.global_pose)
+    base.scene.sub_scenes[0].add_entity(mount)
+    base.scene.update_render()
+    pictures = []
+    for camera in (wrist, plain):
+        camera.take_picture()
+        pictures.append(camera.get_picture("Color"))
+    env.close()
+    assert pictures[0].std() > 0.05  # a real view of the table and the robot
+    assert np.array_equal(*pictures)
+
+
 def test_tactile_zero_before_contact_and_opposite_while_holding(box_env):
     fields, info = scripted_episode(box_env, seed=3)
     assert fields[:20].abs().max() == 0  # the hand starts 35 cm above the object
@@ -69,6 +94,21 @@ def test_tactile_zero_before_contact_and_opposite_while_holding(box_env):
     cosine = torch.nn.functional.cosine_similarity(held[0], held[1], dim=0)
     assert cosine < -0.9  # the two fingers squeeze from opposite sides
     assert info["success"].item() and info["grasp_reward"].item() == pytest.approx(1000)
+
+
+def test_recorded_touch_states_give_the_fields_of_each_step(box_env):
+    box_env.reset(seed=4)
+    base = box_env.unwrapped
+    policy = ScriptedGrasp(base, seed=4)
+    policy.reset()
+    fields, states, terminated = [], [], torch.zeros(1, dtype=torch.bool)
+    while not terminated.any():
+        fields.append(base.tactile_field().clone())
+        states.append(base.touch_state())
+        _, _, terminated, _, _ = box_env.step(policy.act())
+    recorded = base.recorded_tactile_field(TouchState.cat(states))
+    assert recorded.abs().amax() > 1.0  # the grasp is in it
+    assert torch.equal(recorded, torch.cat(fields))
 
 
 def test_gripper_opening_before_the_check_gets_low_reward(box_env):

@@ -33,7 +33,7 @@ from maniskill_tactile.data.shards import (EPISODES_FILE, Episode, ShardWriter, 
                                            journaled, load_from_journal, merge_shards, save_to_journal)
 from maniskill_tactile.objects import resolve_object
 from maniskill_tactile.objects.splits import expand_objects, split_names
-from maniskill_tactile.tactile import TactileSpec
+from maniskill_tactile.tactile import TactileSpec, TouchState
 
 CONFIG_FILE = "mstactile_collection.json"
 
@@ -117,12 +117,11 @@ def validate(cfg: CollectConfig):
 
 # ---------------------------------------------------------------- workers
 def _observation(base, obs) -> dict:
-    """The recorded features of the current state (before the action); the tactile modes are
-    derived from the field once per episode, in `rollout`."""
+    """The recorded features of the current state (before the action), but for the tactile
+    ones, which `rollout` derives from the episode's touch states at its end."""
     return {
         WRIST_KEY: obs["sensor_data"]["hand_camera"]["rgb"][0],
         "observation.state": torch.cat([base.agent.tcp.pose.raw_pose[0], obs["agent"]["gripper_width"][0, -1:]]),
-        "observation.tactile": base.tactile_field()[0],
         "observation.environment_state": torch.cat([base.obj.pose.raw_pose[0], base.noisy_object_pose()[0]]),
     }
 
@@ -133,18 +132,19 @@ def rollout(cfg: CollectConfig, env, policy, index: int, stop: threading.Event |
     seed, object_index = cfg.seed + index, index % len(cfg.object_ids)
     obs, _ = base.reset(seed=seed, options=dict(reconfigure=True, object_index=object_index))
     policy.reset(seed)
-    frames, done = [], False
+    frames, touch, done = [], [], False
     while not done:
         if stop is not None and stop.is_set():
             return None
         observed = _observation(base, obs)
+        touch.append(base.touch_state())
         action = policy.act(obs)
         obs, reward, terminated, truncated, info = base.step(action)
         done = bool(terminated[0] | truncated[0])
         frames.append({**observed, "action": action[0], "next.reward": reward[:1].float(),
                        "next.done": torch.tensor([done]), "next.success": info["success"][:1]})
     stacked = {key: torch.stack([f[key] for f in frames]) for key in frames[0]}
-    field = stacked.pop("observation.tactile")  # (T, 2, 50, 3)
+    field = base.recorded_tactile_field(TouchState.cat(touch))  # (T, 2, 50, 3)
     stacked["observation.tactile"] = field.flatten(1)
     for mode, spec in recorded_modes(cfg).items():
         stacked[tactile_key(mode)] = spec.features(field)
@@ -199,9 +199,9 @@ def write(cfg: CollectConfig, episodes: mp.Queue, results: mp.Queue):
     """A worker's writing process: each run's episodes, from the journal, into one shard. It
     runs beside the simulation because LeRobot's writing (episode stats, parquet, AV1) costs
     about a quarter of simulating; on Ctrl-C it writes what it was given, then stops."""
-    from maniskill_tactile.data.lerobot_patches import prepare_lerobot_writing
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # its simulating process says when to stop
+    from maniskill_tactile.data.lerobot_patches import prepare_lerobot_writing  # LeRobot: ~2.3 s
+
     prepare_lerobot_writing()
     feats = features(cfg.wrist_camera_size, list(recorded_modes(cfg)), cfg.taxels, not cfg.images)
     shard = None
@@ -284,12 +284,12 @@ def run_collect(cfg: CollectConfig) -> int:
         run_queue.put(None)
         processes += [ctx.Process(target=simulate, args=(cfg, run_queue, episodes), daemon=True),
                       ctx.Process(target=write, args=(cfg, episodes, results), daemon=True)]
-    for process in processes:
-        process.start()
-    import lerobot.datasets.aggregate  # noqa: F401  (the merge's ~2 s import, while the workers start)
-
     start, frames, successes = time.perf_counter(), 0, 0
-    try:
+    try:  # from here on, Ctrl-C (even in the fork server's start-up) keeps what is finished
+        for process in processes:
+            process.start()
+        import lerobot.datasets.aggregate  # noqa: F401  (the merge's ~2 s import, while the workers start)
+
         with tqdm(total=len(todo), unit="ep", dynamic_ncols=True) as bar:
             for done in range(1, len(todo) + 1):
                 result = _next_result(results, processes)
@@ -319,7 +319,7 @@ def _stop(processes: list, terminate: bool, grace_s: float = 120.0):
     """Wait for the processes (a writer stopping on Ctrl-C still finalizes its shard); kill those
     still running after `grace_s` or, with `terminate`, at once."""
     deadline = time.monotonic() + grace_s
-    for process in processes:
+    for process in (p for p in processes if p.pid is not None):  # started ones
         if terminate:
             process.terminate()
         process.join(max(0.0, deadline - time.monotonic()))

@@ -17,6 +17,7 @@ from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import GPUMemoryConfig, SceneConfig, SimConfig
 
 from maniskill_tactile.envs.contacts import FingerContacts, read_finger_contacts
+from maniskill_tactile.envs.rendering import skip_brdf_table
 from maniskill_tactile.envs.visual_noise import PoseNoise
 from maniskill_tactile.kinematics import ArmIK
 from maniskill_tactile.objects import DEFAULT_OBJECTS, ObjectSpec, resolve_object
@@ -33,7 +34,7 @@ from maniskill_tactile.randomization import (
 )
 from maniskill_tactile.robot.tactile_panda import REST_QPOS, ROBOT_BASE_POSE, PandaTactile
 from maniskill_tactile.robot.taxels import sensing_points
-from maniskill_tactile.tactile import TactileSpec, taxel_field, taxel_weights
+from maniskill_tactile.tactile import TactileSpec, TouchState, tactile_field
 
 FINGER_LINKS = ["panda_leftfinger", "panda_rightfinger"]
 WRIST_CAMERA = "hand_camera"
@@ -155,6 +156,10 @@ class TactileGraspEnv(BaseEnv):
         pose = sapien_utils.look_at([0.3, 0.4, 0.35], [-0.1, 0.0, 0.1])
         size = self.outside_camera_size
         return CameraConfig("render_camera", pose, size, size, 1.0, 0.01, 10)
+
+    def _setup_sensors(self, options: dict):
+        super()._setup_sensors(options)
+        skip_brdf_table([*self._sensors.values(), *self._human_render_cameras.values()])
 
     # ------------------------------------------------------------------ scene
     def _load_agent(self, options: dict):
@@ -324,27 +329,26 @@ class TactileGraspEnv(BaseEnv):
             return torch.zeros((self.num_envs, 0), device=self.device)
         return self.tactile_spec.features(self.tactile_field())
 
+    def touch_state(self) -> TouchState:
+        """The current physics state the taxel field is computed from."""
+        return TouchState(self.contacts().net, self.agent.tcp.pose.raw_pose,
+                          torch.stack([link.pose.raw_pose for link in self.finger_links], dim=1),
+                          self.obj.pose.raw_pose)
+
     def tactile_field(self) -> torch.Tensor:
         """(N, 2, 50, 3) per-taxel force (hand frame) of the current physics state; see
         maniskill_tactile.tactile for the taxel model."""
-        if "field" in self._step_cache:
-            return self._step_cache["field"]
-        force = self.contacts().net
-        field = torch.zeros((self.num_envs, 2, *self.local_sensing_points.shape[1:]), device=self.device)
-        touching = force.norm(dim=-1).amax(dim=-1) > 0
-        if touching.any():
-            hand = self.agent.tcp.pose.to_transformation_matrix()[:, :3, :3]
-            force_hand = torch.einsum("nji,nfj->nfi", hand, force)
-            fingers = torch.stack([link.pose.to_transformation_matrix() for link in self.finger_links], dim=1)
-            points = torch.einsum("nfij,fpj->nfpi", fingers[..., :3, :3], self.local_sensing_points)
-            points = points + fingers[:, :, None, :3, 3]
-            obj = self.obj.pose.to_transformation_matrix()
-            surface = torch.einsum("nij,npj->npi", obj[:, :3, :3], self.surface_points) + obj[:, None, :3, 3]
-            normals = torch.einsum("nij,npj->npi", obj[:, :3, :3], self.surface_normals)
-            field = torch.where(touching[:, None, None, None],
-                                taxel_field(force_hand, taxel_weights(points, surface, normals)), field)
-        self._step_cache["field"] = field
-        return field
+        if "field" not in self._step_cache:
+            self._step_cache["field"] = tactile_field(self.touch_state(), self.local_sensing_points,
+                                                      self.surface_points, self.surface_normals)
+        return self._step_cache["field"]
+
+    def recorded_tactile_field(self, states: TouchState, env: int = 0) -> torch.Tensor:
+        """(T, 2, 50, 3) the fields of T states of env `env` recorded in this episode (its
+        object), at once: what `tactile_field` gave at each of them."""
+        t = states.net_force.shape[0]
+        return tactile_field(states, self.local_sensing_points, self.surface_points[env].expand(t, -1, -1),
+                             self.surface_normals[env].expand(t, -1, -1))
 
     # ------------------------------------------------------------------ stability check
     def _before_simulation_step(self):
