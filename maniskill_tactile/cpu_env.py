@@ -15,8 +15,8 @@ def make_cpu_env(**kwargs) -> gym.Env:
     """`TactileGrasp-v1` on physx_cpu as a plain gymnasium env (numpy, unbatched): what SB3 takes."""
     import maniskill_tactile.envs  # noqa: F401  (registers the task in the worker process too)
 
-    # One env per process: torch's intra-op threads only contend with the software renderer's
-    # (measured: ~15% more steps/s with one thread on 2 cores).
+    # One env per process, so intra-op threads only take cores from the other processes
+    # (measured: ~15% more steps/s with one torch thread on 2 cores).
     torch.set_num_threads(1)
     # Likewise Mesa's software Vulkan: it rasterizes on a thread per core unless LP_NUM_THREADS
     # says otherwise (read when the renderer starts). At the wrist camera's size the threads
