@@ -91,8 +91,10 @@ def test_actions_tactile_and_images_round_trip(collected):
     assert np.array_equal(episode_rows(dataset, 1, "action"), actions)  # same seed, same actions
     assert np.array_equal(episode_rows(dataset, 1, "observation.tactile"), tactile)
     assert np.abs(tactile).max() > 1.0  # the grasp is in the data
+    assert dataset.meta.info["features"]["observation.images.wrist"]["info"]["video.codec"] == "h264"
     decoded = episode_rows(dataset, 1, "observation.images.wrist").transpose(0, 2, 3, 1) * 255
-    assert np.abs(decoded - images).mean() < 8  # lossy AV1 video, same frames
+    psnr = 10 * np.log10(255**2 / np.mean((decoded - images) ** 2))
+    assert psnr > 25  # lossy video (h264 at crf 23: ~29.5 dB), the same frames
 
 
 def test_inspect_prints_summary_and_writes_png(collected):
@@ -171,6 +173,7 @@ def test_png_images_round_trip_exactly(tmp_path):
     (["--workers", "0"], "--workers=0 is not allowed"),
     (["--shard-episodes", "0"], "--shard-episodes=0 is not allowed"),
     (["--policy", "magic"], "--policy='magic' is not allowed"),
+    (["--video-codec", "vp9"], "--video-codec='vp9' is not allowed"),
     (["--tactile", "VX"], "unknown tactile mode 'VX'"),
     (["--objects", "train7"], "unknown split or object 'train7'"),
     (["--objects", "random:1234"], "unknown object id 'random:1234'"),

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import multiprocessing.forkserver
 import queue
 import shutil
 import signal
@@ -29,8 +30,8 @@ from tqdm import tqdm
 
 from maniskill_tactile.data.policies import POLICIES, make_policy
 from maniskill_tactile.data.schema import WRIST_KEY, features, tactile_key
-from maniskill_tactile.data.shards import (EPISODES_FILE, Episode, ShardWriter, finished_shards, journal_path,
-                                           journaled, load_from_journal, merge_shards, save_to_journal)
+from maniskill_tactile.data.shards import (EPISODES_FILE, VIDEO_CRF, Episode, ShardWriter, finished_shards,
+                                           journal_path, journaled, load_from_journal, merge_shards, save_to_journal)
 from maniskill_tactile.objects import resolve_object
 from maniskill_tactile.objects.splits import expand_objects, split_names
 from maniskill_tactile.tactile import TactileSpec, TouchState
@@ -49,7 +50,7 @@ class CollectConfig:
     episodes: int = 10
     workers: int = 1
     """worker processes, one env each (one per core is the fastest)"""
-    shard_episodes: int = 20
+    shard_episodes: int = 50
     """episodes per intermediate LeRobot shard: fewer shards merge faster; a kill -9 leaves the
     episodes of unfinished shards in OUT/journal, which --resume writes"""
     policy: str = "scripted"
@@ -65,6 +66,9 @@ class CollectConfig:
     wrist_camera_size: int = 64
     images: bool = False
     """store wrist frames as PNG images instead of video"""
+    video_codec: str = "h264"
+    """h264 or libsvtav1 (AV1, LeRobot's default): the same picture quality, h264 at a third of
+    the encoding CPU for the wrist camera's small frames (datasets/README.md)"""
     visual_noise_offset: float = 0.3
     visual_noise_ou: float = 0.3
     texture_folder: Path | None = None
@@ -101,6 +105,8 @@ def validate(cfg: CollectConfig):
         raise ValueError(f"--policy={cfg.policy!r} is not allowed; allowed: {', '.join(POLICIES)}")
     for mode in cfg.tactile:
         TactileSpec.parse(mode, cfg.taxels)
+    if cfg.video_codec not in VIDEO_CRF:
+        raise ValueError(f"--video-codec={cfg.video_codec!r} is not allowed; allowed: {', '.join(VIDEO_CRF)}")
     if cfg.policy_noise < 0:
         raise ValueError(f"--policy-noise={cfg.policy_noise} is not allowed; it must be >= 0")
     if cfg.resume and cfg.overwrite:
@@ -197,10 +203,10 @@ def simulate(cfg: CollectConfig, runs: mp.Queue, episodes: mp.Queue):
 
 def write(cfg: CollectConfig, episodes: mp.Queue, results: mp.Queue):
     """A worker's writing process: each run's episodes, from the journal, into one shard. It
-    runs beside the simulation because LeRobot's writing (episode stats, parquet, AV1) costs
-    about a quarter of simulating; on Ctrl-C it writes what it was given, then stops."""
+    runs beside the simulation because LeRobot's writing (episode stats, parquet, video) costs
+    a seventh to a fifth of simulating; on Ctrl-C it writes what it was given, then stops."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # its simulating process says when to stop
-    from maniskill_tactile.data.lerobot_patches import prepare_lerobot_writing  # LeRobot: ~2.3 s
+    from maniskill_tactile.data.lerobot_patches import prepare_lerobot_writing  # preloaded (fork server)
 
     prepare_lerobot_writing()
     feats = features(cfg.wrist_camera_size, list(recorded_modes(cfg)), cfg.taxels, not cfg.images)
@@ -212,7 +218,7 @@ def write(cfg: CollectConfig, episodes: mp.Queue, results: mp.Queue):
             shard = None
             continue
         episode = load_from_journal(cfg.out, index)
-        shard = shard or ShardWriter(cfg.out, index, feats, use_videos=not cfg.images)
+        shard = shard or ShardWriter(cfg.out, index, feats, None if cfg.images else cfg.video_codec)
         shard.add(episode)
         results.put(episode.meta)
 
@@ -271,9 +277,11 @@ def run_collect(cfg: CollectConfig) -> int:
           f"with {cfg.workers} worker(s) into {cfg.out.resolve()}")
     runs = split_into_runs(todo, cfg.workers, cfg.shard_episodes)
     ctx = mp.get_context("forkserver")  # not fork: the caller may hold a renderer (a forked child hangs)
-    # torch, SAPIEN and ManiSkill imported once in the fork server (~3.5 s here) instead of in
-    # every process; LeRobot (~2.3 s) each writer imports while its simulation starts up
-    ctx.set_forkserver_preload([__name__, "maniskill_tactile.envs"])
+    # torch, SAPIEN, ManiSkill (~3.5 s here) and LeRobot's writing (~2.3 s) imported once, in the
+    # fork server, instead of in every process: on 2 cores, 2 writers importing LeRobot beside 2
+    # starting envs delayed the first episode by ~1 s
+    ctx.set_forkserver_preload([__name__, "maniskill_tactile.envs", "maniskill_tactile.data.lerobot_patches",
+                                "lerobot.datasets.lerobot_dataset"])
     run_queue, results, processes = ctx.Queue(), ctx.Queue(), []
     for run in runs:
         run_queue.put(run)
@@ -286,9 +294,10 @@ def run_collect(cfg: CollectConfig) -> int:
                       ctx.Process(target=write, args=(cfg, episodes, results), daemon=True)]
     start, frames, successes = time.perf_counter(), 0, 0
     try:  # from here on, Ctrl-C (even in the fork server's start-up) keeps what is finished
+        multiprocessing.forkserver.ensure_running()  # returns at once; the server imports meanwhile
+        import lerobot.datasets.aggregate  # noqa: F401  (the merge's ~2 s import, beside the server's)
         for process in processes:
             process.start()
-        import lerobot.datasets.aggregate  # noqa: F401  (the merge's ~2 s import, while the workers start)
 
         with tqdm(total=len(todo), unit="ep", dynamic_ncols=True) as bar:
             for done in range(1, len(todo) + 1):

@@ -7,10 +7,13 @@ that was Python loops over rows and feature dimensions that numpy runs at once:
 - `RunningQuantileStats` (the stats of every episode and of every video frame) builds one
   5000-bin histogram per feature dimension in a Python loop, re-bins them bin by bin when the
   range grows, and reads each quantile of each dimension in another loop: ~0.1 s an episode
-  for the ~420 float dims of a collection, and as much again for the video frames.
+  for the ~420 float dims of a collection, and as much again for the video frames, whose
+  per-frame means and extremes are reductions over (pixels, 3) arrays (~0.5 ms a frame).
 `VectorizedQuantileStats` gives the same statistics bit for bit (tests/test_lerobot_patches.py
-compares it with LeRobot's class on episode-like and image data). Measured on one writer:
-~0.58 s of CPU an episode before, ~0.28 s after.
+compares it with LeRobot's class on episode-like and image data); a video frame's come from
+one count of its pixel values. Measured on one writer (AV1 video): ~0.58 s of CPU an episode
+before, ~0.28 s after; the pixel counts then took a video's statistics from 84 to 22 ms of
+CPU an episode.
 """
 
 from __future__ import annotations
@@ -50,12 +53,14 @@ def _bin_index(x: np.ndarray, edges: np.ndarray) -> np.ndarray:
 
 
 def _linspace_rows(start: np.ndarray, stop: np.ndarray, num: int) -> np.ndarray:
-    """`np.linspace(start[i], stop[i], num)` of every row i as one (D, num) array. numpy uses
-    another formula for all rows when any row's step is zero, so those rows are done apart."""
-    flat = (stop - start) / (num - 1) == 0
-    edges = np.empty((len(start), num), dtype=np.result_type(start, stop, float(num)))
-    for rows in (flat, ~flat):
-        edges[rows] = np.linspace(start[rows], stop[rows], num, axis=1)
+    """`np.linspace(start[i], stop[i], num)` of every row i as one (D, num) array: numpy's
+    formula, j * step + start with the last edge set to stop, written along rows (3x faster than
+    numpy's along columns). numpy uses another formula where a step is zero: those rows apart."""
+    step = (stop - start) / (num - 1)
+    edges = np.arange(num, dtype=np.result_type(start, stop, float(num))) * step[:, None] + start[:, None]
+    edges[:, -1] = stop
+    if (flat := step == 0).any():
+        edges[flat] = np.linspace(start[flat], stop[flat], num, axis=1)
     return edges
 
 
@@ -72,7 +77,10 @@ class VectorizedQuantileStats(compute_stats.RunningQuantileStats):
         if self._count > 0:
             if self._only_batch is not None:
                 self._build_histograms()
-            super().update(batch)
+            if batch.dtype == np.uint8:
+                self._update_from_pixel_counts(batch.reshape(-1, batch.shape[-1]))
+            else:
+                super().update(batch)
             return
         # LeRobot's first update, less the histograms. It sets the means, then applies its
         # running update with the same batch: x + (x - x) * 1.0, kept since it turns -0.0 into
@@ -85,6 +93,25 @@ class VectorizedQuantileStats(compute_stats.RunningQuantileStats):
         self._count = len(batch)
         self._only_batch = batch
 
+    def _update_from_pixel_counts(self, batch: np.ndarray):
+        """LeRobot's update of a later batch, for uint8 pixels (a video frame), from the count of
+        each value in each channel: its sums there are sums of integers, exact in float64 in any
+        order, so the same means come out of counts as of its reductions over the pixels (which
+        cost ~0.5 ms a frame in strided loops). As LeRobot does, the squares wrap around in uint8."""
+        counts, values = _pixel_counts(batch), np.arange(256)
+        present = counts > 0
+        new_min = np.argmax(present, axis=1).astype(np.uint8)
+        new_max = (255 - np.argmax(present[:, ::-1], axis=1)).astype(np.uint8)
+        changed = np.any(new_max > self._max) or np.any(new_min < self._min)
+        self._max, self._min = np.maximum(self._max, new_max), np.minimum(self._min, new_min)
+        if changed:
+            self._adjust_histograms()
+        self._count += len(batch)
+        weight = len(batch) / self._count
+        self._mean += (counts @ values / len(batch) - self._mean) * weight
+        self._mean_of_squares += (counts @ (values**2 % 256) / len(batch) - self._mean_of_squares) * weight
+        self._add_to_histograms(np.broadcast_to(values.astype(np.uint8), counts.shape), counts)
+
     def _edges(self) -> np.ndarray:
         """The bin edges LeRobot gives a first batch, (D, B+1)."""
         return _linspace_rows(self._min - 1e-10, self._max + 1e-10, self._num_quantile_bins + 1)
@@ -96,14 +123,17 @@ class VectorizedQuantileStats(compute_stats.RunningQuantileStats):
         self._update_histograms(batch)
 
     def _update_histograms(self, batch: np.ndarray) -> None:
+        if batch.dtype == np.uint8:  # video pixels: count each of the 256 values, then bin those
+            counts = _pixel_counts(batch)
+            self._add_to_histograms(np.broadcast_to(np.arange(256, dtype=np.uint8), counts.shape), counts)
+        else:
+            self._add_to_histograms(batch.T, np.ones(batch.T.shape, dtype=np.intp))
+
+    def _add_to_histograms(self, values: np.ndarray, counts: np.ndarray):
+        """(D, M) values, each counted `counts` times, into LeRobot's histograms."""
         # (D, B) and (D, B+1) arrays; LeRobot's re-binning leaves lists of rows
         self._histograms, self._bin_edges = np.asarray(self._histograms), np.asarray(self._bin_edges)
         edges, bins = self._bin_edges, self._num_quantile_bins
-        if batch.dtype == np.uint8:  # video pixels: count each of the 256 values, then bin those
-            values = np.broadcast_to(np.arange(256, dtype=np.uint8), (batch.shape[1], 256))
-            counts = np.stack([np.bincount(column, minlength=256) for column in batch.T])
-        else:
-            values, counts = batch.T, np.ones(batch.T.shape, dtype=np.intp)
         inside = (values >= edges[:, :1]) & (values <= edges[:, -1:])  # np.histogram drops the others
         flat = np.arange(len(edges))[:, None] * bins + _bin_index(values, edges)
         added = np.bincount(flat[inside], weights=counts[inside], minlength=self._histograms.size)
@@ -154,6 +184,13 @@ class VectorizedQuantileStats(compute_stats.RunningQuantileStats):
             up_to = np.where(inner < bins - 1, (x < edges[rows, inner + 1][:, None]).sum(axis=1), n)
             results.append(_interpolate(edges, index, before, up_to - before, target))
         return results
+
+
+def _pixel_counts(batch: np.ndarray) -> np.ndarray:
+    """(N, D) uint8 -> (D, 256): how often each value occurs in each column (one bincount)."""
+    channels = batch.shape[1]
+    flat = (batch + 256 * np.arange(channels)).ravel()
+    return np.bincount(flat, minlength=256 * channels).reshape(channels, 256)
 
 
 def _interpolate(edges: np.ndarray, index: np.ndarray, before: np.ndarray, in_bin: np.ndarray,

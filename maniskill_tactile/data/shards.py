@@ -24,6 +24,9 @@ import numpy as np
 from maniskill_tactile.data.schema import FPS
 
 EPISODES_FILE = "mstactile_episodes.jsonl"  # our per-episode metadata, in each shard and in OUT/meta
+# video codec -> the encoder's constant rate factor: h264 at 23 and AV1 at LeRobot's 30 gave the
+# same picture quality on wrist frames (29.5 dB PSNR at 64 x 64)
+VIDEO_CRF = {"h264": 23, "libsvtav1": 30}
 
 
 @dataclass
@@ -80,19 +83,24 @@ def finished_shards(out: Path) -> dict[Path, range]:
 class ShardWriter:
     """Consecutive episodes into one LeRobot dataset: `add` one or more, then `commit` once."""
 
-    def __init__(self, out: Path, first: int, features: dict, use_videos: bool):
+    def __init__(self, out: Path, first: int, features: dict, video_codec: str | None):
+        """`video_codec`: a key of VIDEO_CRF, or None where the frames are stored as images."""
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
         self.out, self.episodes = out, []
         self.tmp = out / "shards" / f".tmp-{first:06d}"
         shutil.rmtree(self.tmp, ignore_errors=True)
-        # streaming encoding: frames go to the AV1 encoder (a thread) as they are added, instead
+        # streaming encoding: frames go to the video encoder (a thread) as they are added, instead
         # of to temporary PNGs read back for encoding and stats. Its queue is unbounded because
         # LeRobot drops a frame (logging a warning) when the encoder is 0.1 s behind a full
         # queue; it holds at most one episode's frames, which are in memory anyway.
+        use_videos = video_codec is not None
         self.dataset = LeRobotDataset.create(repo_id=f"mstactile/shard_{first:06d}", fps=FPS, root=self.tmp,
                                              robot_type="panda_tactile", features=features, use_videos=use_videos,
-                                             streaming_encoding=use_videos, encoder_queue_maxsize=0)
+                                             vcodec=video_codec or "libsvtav1", streaming_encoding=use_videos,
+                                             encoder_queue_maxsize=0)
+        if use_videos:  # LeRobot 0.4.4's create() fixes the streaming encoder's crf at AV1's 30
+            self.dataset._streaming_encoder.crf = VIDEO_CRF[video_codec]
 
     def add(self, episode: Episode):
         for frame in episode.frames():
