@@ -122,13 +122,14 @@ def validate(cfg: CollectConfig):
 
 
 # ---------------------------------------------------------------- workers
-def _observation(base, obs) -> dict:
+def _observation(base, obs, touch: TouchState) -> dict:
     """The recorded features of the current state (before the action), but for the tactile
-    ones, which `rollout` derives from the episode's touch states at its end."""
+    ones, which `rollout` derives from the episode's touch states at its end; the TCP and
+    object poses are the touch state's."""
     return {
         WRIST_KEY: obs["sensor_data"]["hand_camera"]["rgb"][0],
-        "observation.state": torch.cat([base.agent.tcp.pose.raw_pose[0], obs["agent"]["gripper_width"][0, -1:]]),
-        "observation.environment_state": torch.cat([base.obj.pose.raw_pose[0], base.noisy_object_pose()[0]]),
+        "observation.state": torch.cat([touch.hand_pose[0], obs["agent"]["gripper_width"][0, -1:]]),
+        "observation.environment_state": torch.cat([touch.object_pose[0], base.noisy_object_pose()[0]]),
     }
 
 
@@ -142,8 +143,8 @@ def rollout(cfg: CollectConfig, env, policy, index: int, stop: threading.Event |
     while not done:
         if stop is not None and stop.is_set():
             return None
-        observed = _observation(base, obs)
         touch.append(base.touch_state())
+        observed = _observation(base, obs, touch[-1])
         action = policy.act(obs)
         obs, reward, terminated, truncated, info = base.step(action)
         done = bool(terminated[0] | truncated[0])

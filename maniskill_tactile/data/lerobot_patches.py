@@ -110,7 +110,7 @@ class VectorizedQuantileStats(compute_stats.RunningQuantileStats):
         weight = len(batch) / self._count
         self._mean += (counts @ values / len(batch) - self._mean) * weight
         self._mean_of_squares += (counts @ (values**2 % 256) / len(batch) - self._mean_of_squares) * weight
-        self._add_to_histograms(np.broadcast_to(values.astype(np.uint8), counts.shape), counts)
+        self._add_pixel_counts(counts)
 
     def _edges(self) -> np.ndarray:
         """The bin edges LeRobot gives a first batch, (D, B+1)."""
@@ -124,10 +124,13 @@ class VectorizedQuantileStats(compute_stats.RunningQuantileStats):
 
     def _update_histograms(self, batch: np.ndarray) -> None:
         if batch.dtype == np.uint8:  # video pixels: count each of the 256 values, then bin those
-            counts = _pixel_counts(batch)
-            self._add_to_histograms(np.broadcast_to(np.arange(256, dtype=np.uint8), counts.shape), counts)
+            self._add_pixel_counts(_pixel_counts(batch))
         else:
             self._add_to_histograms(batch.T, np.ones(batch.T.shape, dtype=np.intp))
+
+    def _add_pixel_counts(self, counts: np.ndarray):
+        """(D, 256) counts of the uint8 values 0..255 into the histograms."""
+        self._add_to_histograms(np.broadcast_to(np.arange(256, dtype=np.uint8), counts.shape), counts)
 
     def _add_to_histograms(self, values: np.ndarray, counts: np.ndarray):
         """(D, M) values, each counted `counts` times, into LeRobot's histograms."""
