@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import multiprocessing.forkserver
+import os
 import queue
 import shutil
 import signal
@@ -50,7 +51,7 @@ class CollectConfig:
     episodes: int = 10
     workers: int = 1
     """worker processes, one env each (one per core is the fastest)"""
-    shard_episodes: int = 50
+    shard_episodes: int = 100
     """episodes per intermediate LeRobot shard: fewer shards merge faster; a kill -9 leaves the
     episodes of unfinished shards in OUT/journal, which --resume writes"""
     policy: str = "scripted"
@@ -177,6 +178,7 @@ def _stop_on_ctrl_c() -> threading.Event:
 
 
 END_OF_RUN = -1  # on a writer's queue: finalize the shard in progress
+WRITER_NICENESS = 10  # a writer's CPU share beside a simulation on one core: ~10%
 
 
 def simulate(cfg: CollectConfig, runs: mp.Queue, episodes: mp.Queue):
@@ -207,7 +209,10 @@ def write(cfg: CollectConfig, episodes: mp.Queue, results: mp.Queue):
     runs beside the simulation because LeRobot's writing (episode stats, parquet, video) costs
     a seventh to a fifth of simulating; on Ctrl-C it writes what it was given, then stops."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # its simulating process says when to stop
-    from maniskill_tactile.data.lerobot_patches import prepare_lerobot_writing  # preloaded (fork server)
+    # Simulation sets the pace; writing can wait (the journal holds its episodes). Where there are
+    # fewer cores than processes, the simulating processes go first, this import (~2.8 s) included.
+    os.nice(WRITER_NICENESS)
+    from maniskill_tactile.data.lerobot_patches import prepare_lerobot_writing
 
     prepare_lerobot_writing()
     feats = features(cfg.wrist_camera_size, list(recorded_modes(cfg)), cfg.taxels, not cfg.images)
@@ -278,11 +283,10 @@ def run_collect(cfg: CollectConfig) -> int:
           f"with {cfg.workers} worker(s) into {cfg.out.resolve()}")
     runs = split_into_runs(todo, cfg.workers, cfg.shard_episodes)
     ctx = mp.get_context("forkserver")  # not fork: the caller may hold a renderer (a forked child hangs)
-    # torch, SAPIEN, ManiSkill (~3.5 s here) and LeRobot's writing (~2.3 s) imported once, in the
-    # fork server, instead of in every process: on 2 cores, 2 writers importing LeRobot beside 2
-    # starting envs delayed the first episode by ~1 s
-    ctx.set_forkserver_preload([__name__, "maniskill_tactile.envs", "maniskill_tactile.data.lerobot_patches",
-                                "lerobot.datasets.lerobot_dataset"])
+    # torch, SAPIEN and ManiSkill (~4.4 s here) imported once, in the fork server, instead of in
+    # every process. LeRobot (~2.8 s more) is not: each writer imports it while the simulations
+    # start (on a spare core, or niced), where preloading it held every simulation back by 2.8 s.
+    ctx.set_forkserver_preload([__name__, "maniskill_tactile.envs"])
     run_queue, results, processes = ctx.Queue(), ctx.Queue(), []
     for run in runs:
         run_queue.put(run)
