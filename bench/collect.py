@@ -31,22 +31,18 @@ def stolen_share(before: tuple[int, int]) -> float:
 def bare_frames_per_second(episodes: int = 40) -> tuple[float, float]:
     """(frames/s, CPU share stolen meanwhile) of the scripted policy in one CPU env, nothing
     recorded (env creation not timed)."""
-    from maniskill_tactile import make_cpu_env
-    from maniskill_tactile.data.collect import CollectConfig, validate
-    from maniskill_tactile.data.policies import ScriptedPolicy
+    from maniskill_tactile.config import EnvConfig
+    from maniskill_tactile.cpu_env import configure_env_process, make_cpu_env
+    from maniskill_tactile.episodes import episode_plan, run_episode
+    from maniskill_tactile.policies import ScriptedPolicy
 
-    cfg = CollectConfig(out=Path("unused"), objects=OBJECTS)
-    validate(cfg)
-    env = make_cpu_env(**cfg.env_kwargs())
-    base, policy, frames = env.unwrapped, ScriptedPolicy(env.unwrapped), 0
+    configure_env_process()  # as a collection's simulating process does
+    config = EnvConfig(objects=OBJECTS)
+    env = make_cpu_env(config, obs_mode="rgb")
+    policy, frames = ScriptedPolicy(env.unwrapped), 0
     start, steal = time.perf_counter(), cpu_steal()
     for i in range(episodes):
-        obs, _ = base.reset(seed=i, options=dict(reconfigure=True, object_index=i % len(cfg.object_ids)))
-        policy.reset(i)
-        done = False
-        while not done:
-            obs, _, terminated, _, _ = base.step(policy.act(obs))
-            done, frames = bool(terminated[0]), frames + 1
+        frames += run_episode(env, policy, *episode_plan(0, i, len(config.object_ids))).frames
     elapsed = time.perf_counter() - start
     env.close()
     return frames / elapsed, stolen_share(steal)
@@ -55,10 +51,11 @@ def bare_frames_per_second(episodes: int = 40) -> tuple[float, float]:
 def collect(workers: int, images: bool, episodes: int = EPISODES) -> tuple[float, float, float]:
     """(frames/s end to end, MB per 1000 frames, CPU share stolen meanwhile) of one
     `mstactile collect` run."""
+    from maniskill_tactile.config import EnvConfig
     from maniskill_tactile.data.collect import CollectConfig, run_collect
 
     out = Path(tempfile.mkdtemp(prefix="mstactile-bench-")) / "ds"
-    cfg = CollectConfig(out=out, objects=OBJECTS, episodes=episodes, workers=workers, images=images)
+    cfg = CollectConfig(out=out, env=EnvConfig(objects=OBJECTS), episodes=episodes, workers=workers, images=images)
     start, steal = time.perf_counter(), cpu_steal()
     run_collect(cfg)
     elapsed, stolen = time.perf_counter() - start, stolen_share(steal)

@@ -14,15 +14,18 @@ import time
 from pathlib import Path
 
 STEPS = 300
+OURS, STOCK = "TactileGrasp-v1", "PickSingleYCB-v1"
 WARMUP = 20
+DEFAULT_OBJECTS = ("box:0.04x0.04x0.05", "cylinder:0.022x0.09", "box:0.03x0.06x0.04")  # the rows before EnvConfig
 SHARED_ASSETS = Path(__file__).resolve().parents[1].parent / "shared" / "maniskill"
 
 
 def _ours(tactile: str, size: int, steps: int) -> float:
-    from maniskill_tactile import make_cpu_env
+    from maniskill_tactile.cpu_env import configure_env_process, make_cpu_env
     from maniskill_tactile.scripted import ScriptedGrasp
 
-    env = make_cpu_env(obs_mode="rgb", tactile=tactile, taxels=12, wrist_camera_size=size)
+    configure_env_process()
+    env = make_cpu_env(obs_mode="rgb", objects=DEFAULT_OBJECTS, tactile=tactile, taxel_count=12, wrist_camera_size=size)
     base, policy, timed, done, seed = env.unwrapped, None, 0.0, True, 0
     for i in range(WARMUP + steps):
         if done:
@@ -44,7 +47,7 @@ def _stock(size: int, steps: int) -> float:
     import mani_skill.envs  # noqa: F401
     import torch
 
-    torch.set_num_threads(1)  # as make_cpu_env does for ours
+    torch.set_num_threads(1)  # as configure_env_process does for ours
     env = gym.make("PickSingleYCB-v1", robot_uids="panda_wristcam", obs_mode="rgb", num_envs=1,
                    sim_backend="physx_cpu", render_backend="cpu", sensor_configs=dict(width=size, height=size))
     env.reset(seed=0)
@@ -90,24 +93,27 @@ def main():
     for size in (64, 128):
         for processes in (1, 2):
             for tactile in ("E", "V", "VK"):
-                rows.append(dict(env="TactileGrasp-v1", tactile=tactile, wrist=size, processes=processes,
+                rows.append(dict(env=OURS, tactile=tactile, wrist=size, processes=processes,
                                  steps_per_s=steps_per_second("ours", tactile, size, processes)))
-                print(f"TactileGrasp-v1 {tactile:>2} wrist {size:>3} x{processes}: {rows[-1]['steps_per_s']:6.1f} steps/s", flush=True)
+                print(f"{OURS} {tactile:>2} wrist {size:>3} x{processes}: {rows[-1]['steps_per_s']:6.1f} steps/s",
+                      flush=True)
             if stock_available:
-                rows.append(dict(env="PickSingleYCB-v1", tactile="-", wrist=size, processes=processes,
+                rows.append(dict(env=STOCK, tactile="-", wrist=size, processes=processes,
                                  steps_per_s=steps_per_second("stock", None, size, processes)))
-                print(f"PickSingleYCB-v1 (stock)  {size:>3} x{processes}: {rows[-1]['steps_per_s']:6.1f} steps/s", flush=True)
+                print(f"{STOCK} (stock)  {size:>3} x{processes}: {rows[-1]['steps_per_s']:6.1f} steps/s", flush=True)
 
     def rate(env, tactile, size, processes):
-        return next(r["steps_per_s"] for r in rows if (r["env"], r["tactile"], r["wrist"], r["processes"]) == (env, tactile, size, processes))
+        key = (env, tactile, size, processes)
+        return next(r["steps_per_s"] for r in rows if (r["env"], r["tactile"], r["wrist"], r["processes"]) == key)
 
     print("\nratios (targets on the 2-core machine)")
     ratios = {}
     for size in (64, 128):
-        ratios[f"VK/E time per step, wrist {size}"] = rate("TactileGrasp-v1", "E", size, 1) / rate("TactileGrasp-v1", "VK", size, 1)
-        ratios[f"2 processes / 1, VK wrist {size}"] = rate("TactileGrasp-v1", "VK", size, 2) / rate("TactileGrasp-v1", "VK", size, 1)
+        vk = rate(OURS, "VK", size, 1)
+        ratios[f"VK/E time per step, wrist {size}"] = rate(OURS, "E", size, 1) / vk
+        ratios[f"2 processes / 1, VK wrist {size}"] = rate(OURS, "VK", size, 2) / vk
         if stock_available:
-            ratios[f"VK / stock steps/s, wrist {size}"] = rate("TactileGrasp-v1", "VK", size, 1) / rate("PickSingleYCB-v1", "-", size, 1)
+            ratios[f"VK / stock steps/s, wrist {size}"] = vk / rate(STOCK, "-", size, 1)
     targets = {"VK/E": "<= 1.15", "stock": ">= 2.0", "processes": "(reported)"}
     for name, value in ratios.items():
         target = next(t for key, t in targets.items() if key in name)

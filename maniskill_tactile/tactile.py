@@ -5,15 +5,21 @@ statically indeterminate, so PhysX puts the load on a few arbitrary shapes of th
 GPU backend does not report per-shape contacts at all. We therefore split each finger's *net*
 contact force (measured by PhysX, on both backends) over its taxels as a bed of springs (a
 Winkler soft-skin model) would: taxel i carries a share proportional to its compression
-max(0, delta - (g_i - g_min)), where g_i is its gap to the touching surface (the object's
-surface samples, as tangent planes, and the table plane), g_min the smallest gap of the finger
-and delta = 1 mm the skin's indentation. A flat face over the whole pad loads every inner taxel
-evenly, a curved or narrow object loads the taxels where it presses, and the sum over a
-finger's taxels is its net force (the mode V). Forces are expressed in the hand (TCP) frame, so both fingers share one frame and a
-grasp reads as opposite vectors.
+max(0, delta - (g_i - g_min)), where g_i is its signed gap to the touching surface (negative
+inside: the object's, estimated from its surface samples by `object_gap`, and the table plane),
+g_min the smallest gap of the finger and delta = 1 mm the skin's indentation. The load is
+monotonic in penetration depth (a taxel deeper in the object never carries less) and does not
+reach past the object's edges; tests/test_taxel_model.py states the tolerances. A flat face
+over the whole pad loads every inner taxel evenly, a curved or narrow object loads the taxels
+where it presses, and the sum over a finger's taxels is its net force (the mode V). Forces are
+expressed in the hand (TCP) frame, so both fingers share one frame and a grasp reads as
+opposite vectors.
 
 Modes per finger: B touch (|f| > threshold), M |f|, V f (3D), BK/MK/VK the same per taxel for
-the K-taxel layout, E nothing; combine with "+", e.g. "VK+V".
+the K-taxel layout, E nothing; combine with "+", e.g. "VK+V". Like a real sensor, the modes read
+forces within the sensor's range (:class:`TactileRange`): a larger force reads as its direction
+at the range's magnitude, so a policy never sees a simulation's transient impulses of
+hundreds of newtons.
 """
 
 from dataclasses import dataclass, fields
@@ -33,14 +39,42 @@ NEAREST_SURFACE_SAMPLES = 512  # surface samples per finger searched for each ta
 
 
 @dataclass(frozen=True)
+class TactileRange:
+    """The sensor's physical range: the largest force magnitude (N) each reading reports."""
+
+    pad: float = 100.0
+    """per finger pad (modes V, M): the simulated gripper drive's force limit (ManiSkill's Panda,
+    100 N), between the Franka Hand's continuous (70 N) and peak grasping force (datasheet)"""
+    taxel: float = 25.0
+    """per taxel (VK, MK): a quarter of the pad's range, so a press on as few as 4 taxels still
+    reads the pad's full force (a design value: the paper gives none)"""
+
+    def __post_init__(self):
+        for name in ("pad", "taxel"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0 < value < float("inf")):
+                raise ValueError(f"tactile range {name}={value!r} is not allowed; it must be a positive number of newtons")
+
+
+DEFAULT_RANGE = TactileRange()
+
+
+def saturate(force: torch.Tensor, limit: float) -> torch.Tensor:
+    """Force vectors (..., 3) with their magnitude clipped to `limit`, direction kept."""
+    magnitude = force.norm(dim=-1, keepdim=True)
+    return force * (limit / magnitude.clamp(min=limit))
+
+
+@dataclass(frozen=True)
 class TactileSpec:
-    """A validated tactile mode such as "VK+V" with its taxel count K."""
+    """A validated tactile mode such as "VK+V" with its taxel count K and the sensor's range."""
 
     modes: tuple[str, ...]
     k: int
+    sensor_range: TactileRange = DEFAULT_RANGE
 
     @classmethod
-    def parse(cls, mode: str, k: int = 12) -> "TactileSpec":
+    def parse(cls, mode: str, k: int = 12, sensor_range: TactileRange = DEFAULT_RANGE) -> "TactileSpec":
         parts = tuple(p.strip() for p in mode.split("+"))
         for part in parts:
             if part not in TACTILE_MODES:
@@ -54,7 +88,7 @@ class TactileSpec:
             raise ValueError(f"tactile mode {mode!r}: 'E' (no tactile) cannot be combined")
         if k not in TAXEL_REGIONS:
             raise ValueError(f"taxel count K={k!r} is not allowed; allowed: {sorted(TAXEL_REGIONS)}")
-        return cls(parts, k)
+        return cls(parts, k, sensor_range)
 
     @property
     def dim(self) -> int:
@@ -63,10 +97,10 @@ class TactileSpec:
         return 2 * sum(sizes[m] for m in self.modes)
 
     def features(self, field: torch.Tensor) -> torch.Tensor:
-        """(N, 2, 50, 3) taxel force field -> (N, dim) float32 tactile state."""
+        """(N, 2, 50, 3) taxel force field -> (N, dim) float32 tactile state, within the range."""
         n = field.shape[0]
-        pad = field.sum(dim=2)  # (N, 2, 3): the net force of each finger's skin
-        taxels = field[:, :, TAXEL_REGIONS[self.k]]  # (N, 2, K, 3)
+        pad = saturate(field.sum(dim=2), self.sensor_range.pad)  # (N, 2, 3): the net force of each finger's skin
+        taxels = saturate(field[:, :, TAXEL_REGIONS[self.k]], self.sensor_range.taxel)  # (N, 2, K, 3)
         out = []
         for mode in self.modes:
             force = taxels if mode.endswith("K") else pad
@@ -147,17 +181,34 @@ def taxel_weights(
     index = nearest[..., None].expand(-1, -1, -1, 3)
     near_points = torch.gather(surface_points[:, None].expand(n, fingers, -1, 3), 2, index)  # (N, 2, k, 3)
     near_normals = torch.gather(surface_normals[:, None].expand(n, fingers, -1, 3), 2, index)
-    distance, j = torch.cdist(sensing_points, near_points).min(dim=-1)  # (N, 2, 50)
-    point = torch.gather(near_points, 2, j[..., None].expand(-1, -1, -1, 3))
-    normal = torch.gather(near_normals, 2, j[..., None].expand(-1, -1, -1, 3))
-    # Signed gap to the sample's tangent plane; the bound by the sample spacing stops the plane
-    # from reaching past the object's edges.
-    plane = ((sensing_points - point) * normal).sum(dim=-1)
-    gap_object = torch.maximum(plane, distance - SURFACE_SPACING)
-    gap = torch.minimum(gap_object, sensing_points[..., 2] - table_height)
+    gap = torch.minimum(object_gap(sensing_points, near_points, near_normals),
+                        sensing_points[..., 2] - table_height)
     deepest = gap.amin(dim=-1, keepdim=True)
     weight = (SKIN_INDENTATION - (gap - deepest)).clamp(min=0.0)
     return torch.where(deepest < CONTACT_GAP, weight, torch.zeros_like(weight))
+
+
+def object_gap(points: torch.Tensor, samples: torch.Tensor, normals: torch.Tensor) -> torch.Tensor:
+    """Signed distance of points (N, F, T, 3) to a surface given by samples and outward
+    normals (N, F, P, 3): negative inside, -depth. Returns (N, F, T).
+
+    Inside, it is the largest signed distance to the tangent planes of the samples within
+    SURFACE_SPACING of the nearest one. For a convex body every tangent plane lies outside it,
+    so that maximum is exact (on flat faces; on curved ones up to the sampling's sag, about
+    spacing^2 / (2 radius)) and falls as a point goes deeper: a deeper taxel is never read
+    shallower. Beyond an edge, the samples of the other face see the point outside, so the
+    skin there is not loaded (one tangent plane would reach past the edge). Near a concave
+    (reflex) edge the planes can only overestimate the gap: a taxel is loaded less, not more.
+    """
+    distance = torch.cdist(points, samples)  # (N, F, T, P)
+    nearest = distance.amin(dim=-1)
+    planes = torch.einsum("nftc,nfpc->nftp", points, normals) - (samples * normals).sum(-1)[:, :, None, :]
+    near = distance <= nearest[..., None] + SURFACE_SPACING
+    plane = planes.masked_fill(~near, float("-inf")).amax(dim=-1)
+    # Outside, the surface is also no nearer than the nearest sample less the samples' spacing
+    # (every surface point lies within about one spacing of a sample): this bounds the gap
+    # beyond corners, where the planes of the faces meeting there all fall short of it.
+    return torch.where(plane > 0, torch.maximum(plane, nearest - SURFACE_SPACING), plane)
 
 
 def taxel_field(net_force_hand: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:

@@ -39,7 +39,7 @@ def test_rollout_writes_videos_and_tactile_plot(tmp_path):
 
 @pytest.mark.parametrize("args,message", [
     (["--tactile", "VZ"], "unknown tactile mode 'VZ'"),
-    (["--taxels", "4"], "K=4 is not allowed"),
+    (["--taxel-count", "4"], "K=4 is not allowed"),
     (["--objects", "cone:1"], "unknown object id 'cone:1'"),
     (["--texture-folder", "/no/textures"], "texture folder '/no/textures' does not exist"),
     (["--episodes-per-object", "0"], "--episodes-per-object=0 is not allowed"),

@@ -15,7 +15,9 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from maniskill_tactile import make_cpu_env
 from maniskill_tactile.data.collect import split_into_runs
-from maniskill_tactile.data.policies import ScriptedPolicy
+from maniskill_tactile.data.schema import OBJECT_POSE_KEY, STATE_NAMES, TASK
+from maniskill_tactile.episodes import episode_plan, run_episode
+from maniskill_tactile.policies import ScriptedPolicy
 
 MSTACTILE = str(Path(sys.executable).with_name("mstactile"))
 OBJECTS = ["box:0.04x0.04x0.05", "cylinder:0.022x0.09"]
@@ -43,23 +45,16 @@ def collected(tmp_path_factory):
     return out, result
 
 
-def reference_episode(index: int):
-    """Episode `index` of the collection rolled out here, in this process, without writing."""
+def reference_episode(index: int, key: str = "image"):
+    """Episode `index` of the collection rolled out here, in this process, without writing:
+    (actions, taxel fields, `key`: wrist images or joint positions)."""
     env = make_cpu_env(objects=OBJECTS, obs_mode="rgb", tactile="E", episode_steps=60)
-    base = env.unwrapped
-    policy = ScriptedPolicy(base)
-    obs, _ = base.reset(seed=5 + index, options=dict(reconfigure=True, object_index=index % 2))
-    policy.reset(5 + index)
-    actions, tactile, images, done = [], [], [], False
-    while not done:
-        tactile.append(base.tactile_field()[0].reshape(-1).numpy().copy())
-        images.append(obs["sensor_data"]["hand_camera"]["rgb"][0].numpy().copy())
-        action = policy.act(obs)
-        actions.append(action[0].numpy().copy())
-        obs, _, terminated, _, _ = base.step(action)
-        done = bool(terminated[0])
+    observe = lambda base, obs: dict(field=base.tactile_field().flatten(1).clone(),  # noqa: E731
+                                     image=obs["sensor_data"]["hand_camera"]["rgb"].clone(),
+                                     state=base.agent.robot.get_qpos().clone())
+    record = run_episode(env, ScriptedPolicy(env.unwrapped), *episode_plan(5, index, len(OBJECTS)), observe)
     env.close()
-    return np.stack(actions), np.stack(tactile), np.stack(images)
+    return tuple(record.steps[k][:, 0].numpy() for k in ("action", "field", key))
 
 
 def test_two_workers_write_one_lerobot_dataset(collected):
@@ -76,11 +71,11 @@ def test_two_workers_write_one_lerobot_dataset(collected):
     assert frame["observation.images.wrist"].shape == (3, 64, 64)
     assert frame["observation.tactile"].shape == (300,)
     assert frame["observation.tactile_VK"].shape == (72,) and frame["observation.tactile_V"].shape == (6,)
-    assert frame["task"] == f"grasp the {OBJECTS[1]} and lift it"
+    assert frame["task"] == TASK  # one task; the object is in the episode metadata
     episodes = [json.loads(line) for line in open(out / "meta" / "mstactile_episodes.jsonl")]
     assert [e["object"] for e in episodes] == OBJECTS and [e["seed"] for e in episodes] == [5, 6]
     assert all("texture" in e and "lighting" in e for e in episodes)
-    assert json.loads((out / "meta" / "mstactile_collection.json").read_text())["episode_steps"] == 60
+    assert json.loads((out / "meta" / "mstactile_collection.json").read_text())["env"]["episode_steps"] == 60
     assert not (out / "shards").exists()
 
 
@@ -95,6 +90,43 @@ def test_actions_tactile_and_images_round_trip(collected):
     decoded = episode_rows(dataset, 1, "observation.images.wrist").transpose(0, 2, 3, 1) * 255
     psnr = 10 * np.log10(255**2 / np.mean((decoded - images) ** 2))
     assert psnr > 25  # lossy video (h264 at crf 23: ~29.5 dB), the same frames
+
+
+def test_no_ground_truth_among_observations_and_every_vector_is_named(collected):
+    out, _ = collected
+    dataset = LeRobotDataset("mstactile/test", root=out)
+    feats = dataset.meta.features
+    assert OBJECT_POSE_KEY in feats and "observation.environment_state" not in feats  # image-based: no pose
+    for name, feature in feats.items():
+        if name.startswith("observation.") and feature["dtype"] not in ("video", "image"):
+            assert "object" not in " ".join(feature["names"]), name  # the true pose is privileged.*
+        if feature["dtype"] in ("float32", "bool") and name not in ("timestamp",):
+            assert feature["names"] and len(feature["names"]) == feature["shape"][0], name
+    assert feats["observation.state"]["names"] == list(STATE_NAMES)
+    _, _, qpos = reference_episode(1, key="state")
+    assert np.array_equal(episode_rows(dataset, 1, "observation.state")[:, :7], qpos[:, :7])  # joint positions
+
+
+def test_state_tactile_folds_a_mode_into_the_state(tmp_path):
+    out = tmp_path / "ds"
+    result = mstactile("collect", *COMMON, "--episodes", "1", "--state-tactile", "V", "--noisy-pose-observation",
+                       "--out", str(out))
+    assert result.returncode == 0, result.stderr[-2000:]
+    dataset = LeRobotDataset("mstactile/test", root=out)
+    names = dataset.meta.features["observation.state"]["names"]
+    assert names[len(STATE_NAMES):] == [f"tactile_{f}_f{a}" for f in ("left", "right") for a in "xyz"]
+    state = episode_rows(dataset, 0, "observation.state")
+    assert np.array_equal(state[:, len(STATE_NAMES):], episode_rows(dataset, 0, "observation.tactile_V"))
+    assert np.abs(state[:, len(STATE_NAMES):]).max() > 1.0  # the grasp's forces are in the state
+    assert dataset.meta.features["observation.environment_state"]["names"][0] == "noisy_object_x"
+
+
+def test_resume_names_a_schema_mismatch(tmp_path):
+    out = tmp_path / "ds"
+    out.mkdir()
+    (out / "mstactile_collection.json").write_text(json.dumps(dict(objects=OBJECTS, tactile=["V"])))  # schema 1
+    result = mstactile("collect", *COMMON, "--episodes", "1", "--out", str(out), "--resume")
+    assert result.returncode == 2 and "collected with dataset schema 1" in result.stderr, result.stderr
 
 
 def test_inspect_prints_summary_and_writes_png(collected):
@@ -121,7 +153,7 @@ def test_kill_9_keeps_finished_episodes_and_resume_completes(tmp_path):
     wait_for([first, journaled], process)  # episodes 0-1 are a finalized shard, 2 is in the next one
     os.killpg(process.pid, signal.SIGKILL)
     process.wait()
-    assert first.exists() and journaled.exists() and not (out / "journal" / "episode_000003.npz").exists()
+    assert first.exists() and journaled.exists()  # (episode 3 may be journaled too: the writer is niced)
     shard = LeRobotDataset("mstactile/shard", root=first)  # a finalized shard loads as it is
     assert shard.num_episodes == 2 and shard.num_frames == 120
     kept_actions = np.array(shard.hf_dataset["action"])[:60]
@@ -172,9 +204,13 @@ def test_png_images_round_trip_exactly(tmp_path):
     (["--episodes", "0"], "--episodes=0 is not allowed"),
     (["--workers", "0"], "--workers=0 is not allowed"),
     (["--shard-episodes", "0"], "--shard-episodes=0 is not allowed"),
-    (["--policy", "magic"], "--policy='magic' is not allowed"),
+    (["--policy", "magic"], "unknown policy 'magic'"),
     (["--video-codec", "vp9"], "--video-codec='vp9' is not allowed"),
     (["--tactile", "VX"], "unknown tactile mode 'VX'"),
+    (["--record-tactile", "V", "VX"], "unknown tactile mode 'VX'"),
+    (["--state-tactile", "B+B"], "tactile mode 'B+B' repeats a mode"),
+    (["--policy", "scripted:-0.01"], "policy 'scripted:-0.01' is not allowed"),
+    (["--policy", "checkpoint:/no/policy"], "'/no/policy/policy.json' does not exist"),
     (["--objects", "train7"], "unknown split or object 'train7'"),
     (["--objects", "random:1234"], "unknown object id 'random:1234'"),
     (["--resume"], "holds no collection to resume"),

@@ -27,8 +27,8 @@ def test_gym_make_is_the_batched_maniskill_env(box_env):
 
 @pytest.mark.parametrize("mode,k", [("E", 12), ("V", 12), ("VK+V", 5)])
 def test_observation_layout(mode, k):
-    env = gym.make("TactileGrasp-v1", objects=["box:0.04x0.04x0.05", "sphere:0.03"], tactile=mode, taxels=k,
-                   obs_mode="state_dict", memory=5)
+    env = gym.make("TactileGrasp-v1", objects=["box:0.04x0.04x0.05", "sphere:0.03"], tactile=mode, taxel_count=k,
+                   obs_mode="state_dict", frame_stack=5)
     obs, _ = env.reset(seed=1)
     dim = TactileSpec.parse(mode, k).dim
     assert obs["agent"]["tcp_pose"].shape == (1, 5 * 7)
@@ -186,8 +186,8 @@ def test_texture_folder_images_are_used(tmp_path):
 
 @pytest.mark.parametrize("kwargs,message", [
     (dict(tactile="VX"), "unknown tactile mode 'VX'"),
-    (dict(taxels=10), "K=10 is not allowed"),
-    (dict(visual_noise_ou=-0.1), "visual_noise_ou=-0.1 is not allowed"),
+    (dict(taxel_count=10), "K=10 is not allowed"),
+    (dict(visual_noise_ou_std=-0.1), "visual_noise_ou_std=-0.1 is not allowed"),
     (dict(visual_noise_offset=-1), "visual_noise_offset=-1 is not allowed"),
     (dict(texture_folder="/no/such/folder"), "texture folder '/no/such/folder' does not exist"),
     (dict(objects=["pyramid:1"]), "unknown object id 'pyramid:1'"),

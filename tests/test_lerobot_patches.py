@@ -58,3 +58,62 @@ def test_video_frame_stats_match_lerobot():
 def test_growing_float_range_matches_lerobot():
     rng = np.random.default_rng(1)
     assert_same([episode_like(rng, 20) * scale for scale in (1.0, 3.0, 0.5, 10.0)])
+
+
+def test_every_replaced_name_exists_in_the_installed_lerobot():
+    """Fails when LeRobot renames or drops a name the patches replace (and the patches refuse it)."""
+    from maniskill_tactile.data.lerobot_patches import check_lerobot, replaced_names
+
+    check_lerobot()
+    for module, name in replaced_names():
+        assert hasattr(module, name), f"{module.__name__}.{name}"
+
+
+def test_a_missing_name_is_refused_with_a_clear_message(monkeypatch):
+    from lerobot.datasets import lerobot_dataset
+
+    from maniskill_tactile.data import lerobot_patches
+
+    monkeypatch.delattr(lerobot_dataset, "embed_images")
+    with pytest.raises(RuntimeError, match="has no lerobot.datasets.lerobot_dataset.embed_images"):
+        lerobot_patches.prepare_lerobot_writing()
+
+
+def test_the_replacements_are_the_ones_called_while_writing(tmp_path, monkeypatch):
+    """Write a real shard (video + float features) after prepare_lerobot_writing: LeRobot calls our
+    batched embedding and our statistics class, for the episode and for the video frames."""
+    from lerobot.datasets import compute_stats, lerobot_dataset
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from maniskill_tactile.data import lerobot_patches
+    from maniskill_tactile.data.shards import Episode, ShardWriter
+
+    monkeypatch.setattr(lerobot_dataset, "embed_images", lerobot_dataset.embed_images)  # restored after the test
+    monkeypatch.setattr(compute_stats, "RunningQuantileStats", compute_stats.RunningQuantileStats)
+    calls = {"embed": 0, "stats": 0}
+    embed, update = lerobot_patches._embed_images_batched, VectorizedQuantileStats.update
+
+    def counting_embed(dataset):
+        calls["embed"] += 1
+        return embed(dataset)
+
+    def counting_update(self, batch):
+        calls["stats"] += 1
+        return update(self, batch)
+
+    monkeypatch.setattr(lerobot_patches, "_embed_images_batched", counting_embed)
+    monkeypatch.setattr(VectorizedQuantileStats, "update", counting_update)
+    lerobot_patches.prepare_lerobot_writing()
+    features = {"observation.images.wrist": dict(dtype="video", shape=(16, 16, 3), names=["height", "width", "channels"]),
+                "observation.state": dict(dtype="float32", shape=(3,), names=["a", "b", "c"])}
+    rng = np.random.default_rng(0)
+    arrays = {"observation.images.wrist": rng.integers(0, 255, (8, 16, 16, 3), dtype=np.uint8),
+              "observation.state": rng.normal(size=(8, 3)).astype(np.float32)}
+    (tmp_path / "shards").mkdir()
+    writer = ShardWriter(tmp_path, 0, features, "h264")
+    writer.add(Episode(arrays, "task", dict(episode_index=0, frames=8)))
+    writer.commit()
+    assert calls["embed"] == 1
+    assert calls["stats"] >= 1 + 8  # the episode's float features, then each video frame
+    shard = LeRobotDataset("mstactile/shard", root=tmp_path / "shards" / "episodes_000000-000000")
+    assert shard.num_frames == 8

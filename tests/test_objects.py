@@ -17,8 +17,9 @@ from maniskill_tactile.objects import resolve_object
 from maniskill_tactile.objects import splits as splits_module
 from maniskill_tactile.objects.commands import _physx_load, measure
 from maniskill_tactile.objects.geometry import object_geometry
+from maniskill_tactile.objects.spec import ObjectSpec
 from maniskill_tactile.objects.splits import check_split, draw_splits, load_split
-from maniskill_tactile.objects.sources import ycb_root
+from maniskill_tactile.objects.sources import DEFAULT_DENSITY, PYBULLET_DATA, PYBULLET_EVERYDAY, _ycb_info, ycb_root
 from conftest import scripted_episode
 
 SHARED_YCB = Path(__file__).resolve().parents[1].parent / "shared" / "maniskill"
@@ -56,12 +57,11 @@ def ycb_env_vars():
 def _check_loads(object_id: str, source: str):
     spec = resolve_object(object_id)
     assert spec.source == source and spec.licence and spec.density > 0
-    extents = spec.mesh().bounding_box_oriented.extents
-    assert extents.min() <= 0.0651  # fits the gripper after scaling
     geometry = object_geometry(spec)
     assert len(geometry.stable_probs) >= 1 and np.isclose(geometry.stable_probs.sum(), 1)
-    assert len(geometry.grasp_widths) > 10
-    _physx_load(spec)
+    assert len(geometry.grasp_widths) > 10 and geometry.graspable_poses > 0  # some resting pose can be grasped
+    # the mass PhysX builds is the spec's (its cooked hulls, at most 255 vertices each, differ by < 1%)
+    assert _physx_load(spec) == pytest.approx(spec.mass, rel=0.01)
     return spec
 
 
@@ -92,6 +92,77 @@ def test_mesh_file_and_urdf_paths_load(tmp_path):
     _check_loads(str(PYBULLET_DATA / "cube_small.urdf"), "urdf")
 
 
+def _urdf_mass(urdf: Path) -> float | None:
+    import xml.etree.ElementTree as ET
+
+    mass = ET.parse(urdf).getroot().find("link/inertial/mass")
+    return None if mass is None else float(mass.get("value"))
+
+
+def _urdf_scale(urdf: Path) -> float:
+    import xml.etree.ElementTree as ET
+
+    return float(ET.parse(urdf).getroot().find("link/visual/geometry/mesh").get("scale", "1").split()[0])
+
+
+@pytest.mark.parametrize("object_id", [f"pybullet:{name}" for name in PYBULLET_EVERYDAY] + ["random:000", "random:123"])
+def test_urdf_masses_are_used(object_id):
+    """The URDF's inertial mass at the URDF's size; a size fit keeps the density (mass ~ scale^3)."""
+    spec = resolve_object(object_id)
+    urdf = PYBULLET_DATA / (PYBULLET_EVERYDAY[object_id.split(":")[1]] if object_id.startswith("pybullet")
+                            else f"random_urdfs/{object_id[-3:]}/{object_id[-3:]}.urdf")
+    fit = spec.scale[0] / _urdf_scale(urdf)
+    assert spec.mass == pytest.approx(_urdf_mass(urdf) * fit**3, rel=1e-3)
+    assert _physx_load(spec) == pytest.approx(spec.mass, rel=0.01)
+
+
+def _write_urdf(folder: Path, mass: float | None, extents=(0.04, 0.05, 0.06)) -> Path:
+    trimesh.creation.box(extents=extents).export(folder / "block.obj")
+    inertial = f'<inertial><mass value="{mass}"/></inertial>' if mass is not None else ""
+    urdf = folder / f"block_{mass}.urdf"
+    urdf.write_text(f'<robot name="b"><link name="b">{inertial}<visual><geometry><mesh filename="block.obj"/>'
+                    '</geometry></visual><collision><geometry><mesh filename="block.obj"/></geometry></collision>'
+                    '</link></robot>')
+    return urdf
+
+
+@pytest.mark.parametrize("mass", [0.02, 0.3, 0.9, None])
+def test_urdf_mass_or_default_density(tmp_path, mass, recwarn):
+    spec = resolve_object(str(_write_urdf(tmp_path, mass)))
+    volume = 0.04 * 0.05 * 0.06
+    assert spec.mass == pytest.approx(mass if mass is not None else DEFAULT_DENSITY * volume, rel=1e-3)
+    assert not [w for w in recwarn if "density" in str(w.message)]  # 17-750 kg/m^3: plausible
+
+
+@pytest.mark.parametrize("mass", [0.001, 100.0])
+def test_implausible_urdf_mass_warns_and_is_used(tmp_path, mass):
+    with pytest.warns(UserWarning, match="outside 20-8000"):
+        spec = resolve_object(str(_write_urdf(tmp_path, mass)))
+    assert spec.mass == pytest.approx(mass, rel=1e-3)
+
+
+@needs_ycb
+def test_ycb_objects_keep_their_real_size_where_a_resting_pose_is_graspable(ycb_env_vars):
+    """Over every YCB object: at ManiSkill's scale (real size) with a graspable resting pose ->
+    not rescaled; the others are scaled down, and then have a graspable resting pose."""
+    info = _ycb_info(ycb_root())
+    kept, scaled = [], []
+    for model in sorted(info):
+        spec = resolve_object(f"ycb:{model}")
+        real = ObjectSpec(spec.id, spec.visual_path, spec.collision_path, (float(info[model]["scales"][0]),) * 3,
+                          spec.density, spec.source, spec.licence)
+        if object_geometry(real).graspable_poses > 0:
+            assert spec.scale == real.scale, f"{model} is graspable at its real size but scaled"
+            kept.append(model)
+        else:
+            assert spec.scale[0] < real.scale[0] and object_geometry(spec).graspable_poses > 0, model
+            scaled.append(model)
+    print(f"{len(kept)} YCB objects at real size; scaled: {', '.join(scaled)}")
+    assert len(kept) + len(scaled) == len(info) >= 70
+    mustard = resolve_object("ycb:006_mustard_bottle")  # the issue's case: was scaled to 0.70, 0.20 kg
+    assert mustard.scale[0] == info["006_mustard_bottle"]["scales"][0] and mustard.mass == pytest.approx(0.6, abs=0.1)
+
+
 @pytest.mark.parametrize("object_id,message", [
     ("random:1000", "unknown object id 'random:1000'"),
     ("pybullet:chair", "unknown object id 'pybullet:chair'"),
@@ -109,6 +180,47 @@ def test_corrupt_mesh_is_named(tmp_path):
     bad.write_bytes(b"solid nothing\nendsolid\n")
     with pytest.raises(ValueError, match="broken.stl"):
         resolve_object(str(bad))
+
+
+def _flat_meshes(folder: Path) -> list[Path]:
+    """Meshes with no volume: one triangle, a flat square (.obj, .stl), a flat fan at a slant."""
+    triangle = folder / "triangle.obj"
+    triangle.write_text("v 0 0 0\nv 0.05 0 0\nv 0 0.05 0\nf 1 2 3\n")
+    square = trimesh.Trimesh([[0, 0, 0], [0.05, 0, 0], [0.05, 0.05, 0], [0, 0.05, 0]], [[0, 1, 2], [0, 2, 3]])
+    square.export(folder / "square.obj")
+    square.export(folder / "square.stl")
+    angles = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    ring = np.column_stack([0.03 * np.cos(angles), 0.03 * np.sin(angles), np.zeros(12)])
+    slanted = trimesh.Trimesh(np.vstack([[0, 0, 0], ring]), [[0, i + 1, (i + 1) % 12 + 1] for i in range(12)])
+    slanted.apply_transform(trimesh.transformations.rotation_matrix(0.7, [1, 1, 0]))
+    slanted.export(folder / "slanted.obj")
+    return [triangle, folder / "square.obj", folder / "square.stl", folder / "slanted.obj"]
+
+
+def test_flat_meshes_give_one_line_errors(tmp_path):
+    for path in _flat_meshes(tmp_path):
+        with pytest.raises(ValueError, match=f"{path.name}' is flat"):
+            resolve_object(str(path))
+        with pytest.raises(ValueError, match=f"{path.name}' is flat"):  # also where a spec is made directly
+            object_geometry(ObjectSpec(path.stem, path, path, (1.0, 1.0, 1.0), 600.0, "mesh", "test"))
+    urdf = tmp_path / "flat.urdf"
+    urdf.write_text('<robot name="f"><link name="f"><visual><geometry><mesh filename="triangle.obj"/></geometry>'
+                    '</visual></link></robot>')
+    with pytest.raises(ValueError, match="triangle.obj' is flat"):
+        resolve_object(str(urdf))
+
+
+def test_objects_cli_validates_paths_and_ids(tmp_path):
+    trimesh.creation.box(extents=[0.03, 0.05, 0.04]).export(tmp_path / "block.obj")
+    good = [str(tmp_path / "block.obj"), str(_write_urdf(tmp_path, 0.2)), "pybullet:mug"]
+    for target in good:
+        result = subprocess.run([MSTACTILE, "objects", "validate", target], capture_output=True, text=True, timeout=300)
+        assert result.returncode == 0 and f"{target}: one object; 0 problems" in result.stdout, result.stderr[-2000:]
+    for path in _flat_meshes(tmp_path)[:1]:
+        result = subprocess.run([MSTACTILE, "objects", "validate", str(path)], capture_output=True, text=True, timeout=300)
+        assert result.returncode == 1 and "Traceback" not in result.stdout + result.stderr
+        assert result.stdout.splitlines()[0] == f"FAIL {path}: object mesh file '{path}' is flat: its vertices " \
+                                                "lie in a plane, it has no volume"
 
 
 def test_objects_rest_stably_on_the_table(gso_root, monkeypatch):
@@ -135,9 +247,8 @@ def test_scripted_grasp_lifts_at_least_half_of_20_train_objects():
     ids = list(load_split("train100").objects[:20])
     env = gym.make("TactileGrasp-v1", objects=ids)
     lifted = []
-    for i, object_id in enumerate(ids):
-        env.reset(seed=i, options=dict(reconfigure=True, object_index=i))
-        _, info = scripted_episode(env, seed=i, reset=False)
+    for i in range(len(ids)):
+        _, info = scripted_episode(env, seed=i, object_index=i)
         lifted.append(bool(info["success"][0]))
     env.close()
     rate = sum(lifted) / len(lifted)
@@ -145,7 +256,7 @@ def test_scripted_grasp_lifts_at_least_half_of_20_train_objects():
     assert rate >= 0.5
 
 
-def test_splits_are_disjoint_counted_and_reproducible():
+def test_splits_are_disjoint_counted_and_reproducible(monkeypatch):
     sizes = {"train10": 10, "train100": 100, "ycb_train10": 10}
     for name in ("train10", "train100", "heldout", "ycb_train10", "ycb_heldout"):
         split = load_split(name)
@@ -153,40 +264,74 @@ def test_splits_are_disjoint_counted_and_reproducible():
         assert len(split.objects) == sizes.get(name, len(split.objects))
     assert len(load_split("heldout").objects) >= 63
     assert len(load_split("ycb_heldout").objects) >= 20
-    for source, names in (("random", ("train100", "train10", "heldout")), ("ycb", ("ycb_train10", "ycb_heldout"))):
-        measured = json.loads((splits_module.SPLITS_DIR / f"{source}_graspability.json").read_text())
-        graspable = [k for k, m in measured.items() if m["graspable"]]
-        rebuilt = {s.name: s.objects for s in draw_splits(source, graspable, seed=load_split(names[0]).seed)}
-        assert all(rebuilt[n] == load_split(n).objects for n in names)
+    measured = json.loads((splits_module.splits_dir() / "random_graspability.json").read_text())
+    graspable = [k for k, m in measured.items() if m["graspable"]]
+    rebuilt = {s.name: s.objects for s in draw_splits("random", graspable, seed=load_split("train100").seed)}
+    assert all(rebuilt[n] == load_split(n).objects for n in ("train100", "train10", "heldout"))
+    # YCB: drawn the same way, then kept when the real-size fix changed two verdicts (objects/README.md):
+    # the two splits hold exactly the graspable objects.
+    measured_ycb = json.loads((splits_module.splits_dir() / "ycb_graspability.json").read_text())
+    ycb = set(load_split("ycb_train10").objects) | set(load_split("ycb_heldout").objects)
+    assert ycb == {k for k, m in measured_ycb.items() if m["graspable"]}
     # The stored measurements are what the library computes.
-    measured = json.loads((splits_module.SPLITS_DIR / "random_graspability.json").read_text())
     for object_id in ("random:000", "random:005", "random:950"):
         assert measure(object_id) == measured[object_id]
+    if (SHARED_YCB / "data/assets/mani_skill2_ycb").is_dir():
+        monkeypatch.setenv("MS_ASSET_DIR", str(SHARED_YCB))
+        for object_id in ("ycb:006_mustard_bottle", "ycb:019_pitcher_base", "ycb:024_bowl"):
+            assert measure(object_id) == measured_ycb[object_id]
 
 
 def test_overlapping_split_is_reported_with_the_object(tmp_path, monkeypatch):
     for name in ("train100", "train10", "heldout"):
-        (tmp_path / f"{name}.json").write_text((splits_module.SPLITS_DIR / f"{name}.json").read_text())
+        (tmp_path / f"{name}.json").write_text((splits_module.splits_dir() / f"{name}.json").read_text())
     heldout = json.loads((tmp_path / "heldout.json").read_text())
     leaked = load_split("train100").objects[3]
     heldout["objects"][0] = leaked
     (tmp_path / "heldout.json").write_text(json.dumps(heldout))
-    monkeypatch.setattr(splits_module, "SPLITS_DIR", tmp_path)
+    monkeypatch.setenv("MSTACTILE_SPLITS_DIR", str(tmp_path))
     problems = check_split(load_split("heldout"))
     assert problems and leaked in problems[0] and "train100" in problems[0]
 
 
 def test_objects_cli_list_and_validate():
     listed = subprocess.run([MSTACTILE, "objects", "list", "train10"], capture_output=True, text=True, timeout=120)
-    assert listed.returncode == 0 and listed.stdout.splitlines()[:10] == list(load_split("train10").objects)
+    rows = [line.split("\t") for line in listed.stdout.splitlines()[:10]]
+    assert listed.returncode == 0 and [row[0] for row in rows] == list(load_split("train10").objects)
+    assert all(row[1] == f"{resolve_object(row[0]).mass:.3f} kg" for row in rows)
     valid = subprocess.run([MSTACTILE, "objects", "validate", "train10"], capture_output=True, text=True, timeout=300)
     assert valid.returncode == 0 and "0 problems" in valid.stdout
     bad = subprocess.run([MSTACTILE, "objects", "list", "train7"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "unknown split 'train7'" in bad.stderr and len(bad.stderr.splitlines()) == 1
 
 
+def test_splits_ship_inside_an_installed_wheel(tmp_path):
+    """Built as a wheel and installed elsewhere, the package finds its split files."""
+    import shutil
+
+    root, source = Path(__file__).resolve().parents[1], tmp_path / "source"  # built from a copy: no build/ left here
+    shutil.copytree(root / "maniskill_tactile", source / "maniskill_tactile",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(root / name, source / name)
+    pip = [sys.executable, "-m", "pip", "-q"]
+    subprocess.run(pip + ["wheel", "--no-deps", "--no-build-isolation", "-w", str(tmp_path / "wheel"), str(source)],
+                   check=True, capture_output=True, timeout=300, cwd=tmp_path)
+    (wheel,) = (tmp_path / "wheel").glob("maniskill_tactile-*.whl")
+    subprocess.run(pip + ["install", "--no-deps", "--target", str(tmp_path / "site"), str(wheel)],
+                   check=True, capture_output=True, timeout=300)
+    code = ("from maniskill_tactile.objects.splits import load_split, split_names, splits_dir; "
+            "print(splits_dir()); print(' '.join(split_names())); print(len(load_split('train100').objects))")
+    env = {k: v for k, v in os.environ.items() if k != "MSTACTILE_SPLITS_DIR"}
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path,
+                            env={**env, "PYTHONPATH": str(tmp_path / "site"), "HF_HUB_OFFLINE": "1"})
+    folder, names, count = result.stdout.splitlines()[-3:]
+    assert Path(folder).is_relative_to(tmp_path / "site"), result.stderr[-2000:]
+    assert names.split() == ["heldout", "train10", "train100", "ycb_heldout", "ycb_train10"] and count == "100"
+
+
 def test_objects_cli_preview_writes_a_contact_sheet(tmp_path):
-    split = json.loads((splits_module.SPLITS_DIR / "train10.json").read_text())
+    split = json.loads((splits_module.splits_dir() / "train10.json").read_text())
     split.update(name="mini", objects=split["objects"][:3], disjoint_from=[], contained_in=None)
     (tmp_path / "splits").mkdir()
     (tmp_path / "splits" / "mini.json").write_text(json.dumps(split))

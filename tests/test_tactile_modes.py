@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from maniskill_tactile.robot.taxels import TAXEL_REGIONS, left_finger_taxels
-from maniskill_tactile.tactile import TactileSpec, taxel_field
+from maniskill_tactile.tactile import TactileRange, TactileSpec, taxel_field
 
 MODES = ["E", "B", "M", "V", "BK", "MK", "VK", "VK+V", "B+M"]
 
@@ -61,3 +61,38 @@ def test_field_splits_net_force_and_keeps_its_sum():
 def test_bad_modes_are_named(mode, k, message):
     with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]").replace("+", r"\+")):
         TactileSpec.parse(mode, k)
+
+
+def _random_fields(seed: int) -> torch.Tensor:
+    """Fields whose forces span 1e-3 to 1e4 N: within and far beyond the sensor's range."""
+    generator = torch.Generator().manual_seed(seed)
+    direction = torch.randn(64, 2, 50, 3, generator=generator)
+    return direction * 10 ** (torch.rand(64, 2, 50, 1, generator=generator) * 7 - 3)
+
+
+@pytest.mark.parametrize("sensor_range", [TactileRange(), TactileRange(pad=70.0, taxel=5.0), TactileRange(1.0, 1.0)])
+@pytest.mark.parametrize("k", [5, 9, 12])
+def test_readings_never_exceed_the_sensor_range(sensor_range, k):
+    for seed in range(3):
+        field = _random_fields(seed)
+        spec = TactileSpec.parse("V+M+VK+MK", k, sensor_range)
+        v, m, vk, mk = torch.split(spec.features(field), [6, 2, 6 * k, 2 * k], dim=1)
+        assert v.reshape(-1, 2, 3).norm(dim=-1).max() <= sensor_range.pad * (1 + 1e-6)
+        assert m.max() <= sensor_range.pad * (1 + 1e-6)
+        assert vk.reshape(-1, 2 * k, 3).norm(dim=-1).max() <= sensor_range.taxel * (1 + 1e-6)
+        assert mk.max() <= sensor_range.taxel * (1 + 1e-6)
+        # within the range a reading is the force itself; beyond it, the force's direction at the limit
+        pad = field.sum(dim=2)
+        inside = pad.norm(dim=-1) <= sensor_range.pad
+        assert torch.equal(v.reshape(-1, 2, 3)[inside], pad[inside])
+        cosine = torch.nn.functional.cosine_similarity(v.reshape(-1, 2, 3)[~inside], pad[~inside], dim=-1)
+        assert (cosine > 0.9999).all()
+        taxels = field[:, :, TAXEL_REGIONS[k]]
+        within = taxels.norm(dim=-1) <= sensor_range.taxel
+        assert torch.equal(vk.reshape(-1, 2, k, 3)[within], taxels[within])
+
+
+@pytest.mark.parametrize("pad,taxel", [(0.0, 25.0), (100.0, -1.0), (float("inf"), 25.0), (float("nan"), 1.0)])
+def test_bad_sensor_ranges_are_named(pad, taxel):
+    with pytest.raises(ValueError, match="tactile range (pad|taxel)=.* is not allowed; it must be a positive number"):
+        TactileRange(pad, taxel)

@@ -1,39 +1,63 @@
-"""`mstactile`: one console command, a subcommand per job."""
+"""`mstactile`: one console command, a subcommand per stage.
+
+A stage is one entry of `STAGES`: its name (a name of two words is a command of a group, such as
+`objects list`), the config dataclass tyro parses from the command line, and the function that
+runs it (returns an exit code, or None for 0).
+"""
 
 import sys
-from dataclasses import dataclass
+from collections.abc import Callable
 from typing import Annotated, Union
 
 import tyro
 
+from maniskill_tactile.config import check_all, deferred_checks
 from maniskill_tactile.data.collect import CollectConfig, run_collect
 from maniskill_tactile.data.inspect import InspectConfig, run_inspect
+from maniskill_tactile.encoders import PretrainConfig, run_pretrain
+from maniskill_tactile.evaluation import EvaluateConfig, run_evaluate
 from maniskill_tactile.objects.commands import COMMANDS as OBJECT_COMMANDS
+from maniskill_tactile.pipeline import Experiment4Config, run_experiment4
 from maniskill_tactile.rollout import RolloutConfig, run_rollout
+from maniskill_tactile.train.stage import TrainConfig, run_train
 
-# config type -> the job that runs it (returns an exit code, or None for 0)
-JOBS = {RolloutConfig: run_rollout, CollectConfig: run_collect, InspectConfig: run_inspect,
-        **{config: run for config, run in OBJECT_COMMANDS.values()}}
+STAGES: dict[str, tuple[type, Callable]] = {
+    "rollout": (RolloutConfig, run_rollout),
+    "collect": (CollectConfig, run_collect),
+    "inspect": (InspectConfig, run_inspect),
+    "pretrain": (PretrainConfig, run_pretrain),
+    "train": (TrainConfig, run_train),
+    "evaluate": (EvaluateConfig, run_evaluate),
+    "experiment4": (Experiment4Config, run_experiment4),
+    **{f"objects {name}": command for name, command in OBJECT_COMMANDS.items()},
+}
 
 
-@dataclass
-class Objects:
-    """Object library: list, validate and preview splits, and build them."""
+def _subcommands(stages: dict[str, tuple[type, Callable]]):
+    """The tyro type of the command line: a union of subcommands, groups as nested unions."""
+    options, groups = [], {}
+    for name, (config, _) in stages.items():
+        group, _, command = name.partition(" ")
+        if command:
+            groups.setdefault(group, {})[command] = stages[name]
+        else:
+            options.append(Annotated[config, tyro.conf.subcommand(name)])
+    for group, commands in groups.items():
+        options.append(Annotated[_subcommands(commands), tyro.conf.subcommand(group)])
+    return Union[tuple(options)]
 
-    command: Annotated[
-        Union[tuple(Annotated[config, tyro.conf.subcommand(name)] for name, (config, _) in OBJECT_COMMANDS.items())],
-        tyro.conf.arg(name=""),
-    ]
+
+RUNS = {config: run for config, run in STAGES.values()}
 
 
 def main(argv: list[str] | None = None) -> int:
-    cfg = tyro.extras.subcommand_cli_from_dict({"rollout": RolloutConfig, "objects": Objects, "collect": CollectConfig, "inspect": InspectConfig}, args=argv,
-                                               prog="mstactile", config=(tyro.conf.OmitSubcommandPrefixes,))
-    if isinstance(cfg, Objects):
-        cfg = cfg.command
-    try:
-        code = JOBS[type(cfg)](cfg)
-    except ValueError as exc:  # bad input: one line, exit 2, nothing already written is touched
+    try:  # bad input, found while parsing or running: one line, exit 2, nothing written is touched
+        with deferred_checks():
+            cfg = tyro.cli(_subcommands(STAGES), args=argv, prog="mstactile",
+                           config=(tyro.conf.OmitSubcommandPrefixes,))
+        check_all(cfg)
+        code = RUNS[type(cfg)](cfg)
+    except ValueError as exc:
         print(f"mstactile: error: {exc}", file=sys.stderr)
         return 2
     return code or 0

@@ -16,7 +16,6 @@ import json
 import multiprocessing as mp
 import multiprocessing.forkserver
 import os
-import queue
 import shutil
 import signal
 import sys
@@ -29,15 +28,17 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from maniskill_tactile.data.policies import POLICIES, make_policy
-from maniskill_tactile.data.schema import WRIST_KEY, features, tactile_key
-from maniskill_tactile.data.shards import (EPISODES_FILE, VIDEO_CRF, Episode, ShardWriter, finished_shards,
+from maniskill_tactile.config import EnvConfig, EnvOptions, check_policy_input
+from maniskill_tactile.presets import apply_preset, load_preset
+from maniskill_tactile.processes import next_result
+from maniskill_tactile.policies import load_policy, policy_env_config, policy_loader
+from maniskill_tactile.data.schema import (OBJECT_POSE_KEY, SCHEMA_VERSION, TACTILE_FIELD_KEY, TASK, WRIST_KEY,
+                                           features, tactile_key)
+from maniskill_tactile.data.shards import (CONFIG_FILE, EPISODES_FILE, VIDEO_CRF, Episode, ShardWriter, finished_shards,
                                            journal_path, journaled, load_from_journal, merge_shards, save_to_journal)
-from maniskill_tactile.objects import resolve_object
-from maniskill_tactile.objects.splits import expand_objects, split_names
+from maniskill_tactile.episodes import episode_plan, run_episode
 from maniskill_tactile.tactile import TactileSpec, TouchState
 
-CONFIG_FILE = "mstactile_collection.json"
 
 
 @dataclass
@@ -46,8 +47,11 @@ class CollectConfig:
 
     out: Path
     """output folder: becomes the LeRobot dataset root"""
-    objects: tuple[str, ...] = ("train10",)
-    """split names (train10, train100, heldout, ycb_train10, ...) and/or object ids"""
+    preset: Path | None = None
+    """a JSON file of options (e.g. encoders/presets/collect_train10.json): its values replace
+    those left at their defaults"""
+    env: EnvOptions = field(default_factory=EnvConfig)
+    """the task's options"""
     episodes: int = 10
     workers: int = 1
     """worker processes, one env each (one per core is the fastest)"""
@@ -55,117 +59,100 @@ class CollectConfig:
     """episodes per intermediate LeRobot shard: fewer shards merge faster; a kill -9 leaves the
     episodes of unfinished shards in OUT/journal, which --resume writes"""
     policy: str = "scripted"
-    """scripted (antipodal grasp from the mesh) or random"""
-    policy_noise: float = 0.0
-    """scripted policy: std of the grasp-position error, metres"""
-    tactile: tuple[str, ...] = ("V", "VK")
+    """scripted (the antipodal grasp from the mesh), scripted:NOISE (its grasp-position error std,
+    metres), random, checkpoint:DIR (a policy of `mstactile train`), lerobot:DIR (a LeRobot
+    policy checkpoint's pretrained_model folder, trained on a dataset of this schema)"""
+    record_tactile: tuple[str, ...] = ("V", "VK")
     """tactile modes recorded as their own features, beside the full per-taxel field"""
-    taxels: int = 12
-    """K of the BK/MK/VK modes: 5, 9 or 12"""
+    state_tactile: str | None = None
+    """a tactile mode (e.g. V) also appended to observation.state, which LeRobot's stock policies
+    (ACT, diffusion) read; they ignore the observation.tactile* features"""
+    noisy_pose_observation: bool = False
+    """record the noisy object pose (what the state-based experiments perceive) as
+    observation.environment_state; off for image-based datasets (Experiment 4)"""
     seed: int = 0
     """episode i uses seed + i"""
-    wrist_camera_size: int = 64
     images: bool = False
     """store wrist frames as PNG images instead of video"""
     video_codec: str = "h264"
     """h264 or libsvtav1 (AV1, LeRobot's default): the same picture quality, h264 at a third of
     the encoding CPU for the wrist camera's small frames (datasets/README.md)"""
-    visual_noise_offset: float = 0.3
-    visual_noise_ou: float = 0.3
-    texture_folder: Path | None = None
-    randomize_texture: bool = True
-    randomize_lighting: bool = True
-    episode_steps: int = 100
     resume: bool = False
     """continue an interrupted collection in OUT to the requested episode count"""
     overwrite: bool = False
     """delete OUT first"""
-    object_ids: list[str] = field(default_factory=list, init=False)
-
-    def env_kwargs(self) -> dict:
-        return dict(objects=self.object_ids, obs_mode="rgb", tactile="E", taxels=self.taxels,
-                    wrist_camera_size=self.wrist_camera_size, episode_steps=self.episode_steps,
-                    visual_noise_offset=self.visual_noise_offset, visual_noise_ou=self.visual_noise_ou,
-                    texture_folder=str(self.texture_folder) if self.texture_folder else None,
-                    randomize_texture=self.randomize_texture, randomize_lighting=self.randomize_lighting)
 
     def record(self) -> dict:
         """What defines the dataset's content (resume must match it; episodes may grow)."""
         data = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(self).items()}
-        for key in ("out", "episodes", "workers", "shard_episodes", "resume", "overwrite"):
+        for key in ("out", "preset", "episodes", "workers", "shard_episodes", "resume", "overwrite"):
             data.pop(key)
+        data["env"] = self.env.to_dict()
+        data["schema_version"] = SCHEMA_VERSION
         return json.loads(json.dumps(data))  # as it reads back from the file (tuples become lists)
 
 
 def validate(cfg: CollectConfig):
-    for name, value in dict(episodes=cfg.episodes, workers=cfg.workers, episode_steps=cfg.episode_steps,
-                            wrist_camera_size=cfg.wrist_camera_size, shard_episodes=cfg.shard_episodes).items():
+    """Every option is checked here (the env's when its config was built), before OUT is touched."""
+    for name, value in dict(episodes=cfg.episodes, workers=cfg.workers, shard_episodes=cfg.shard_episodes).items():
         if value < 1:
             raise ValueError(f"--{name.replace('_', '-')}={value} is not allowed; it must be >= 1")
-    if cfg.policy not in POLICIES:
-        raise ValueError(f"--policy={cfg.policy!r} is not allowed; allowed: {', '.join(POLICIES)}")
-    for mode in cfg.tactile:
-        TactileSpec.parse(mode, cfg.taxels)
+    policy_loader(cfg.policy)  # a bad spec is named here
+    if (trained := policy_env_config(cfg.policy)) is not None:
+        check_policy_input(trained.to_dict(), cfg.env, f"the policy {cfg.policy!r}")
+    for mode in (*cfg.record_tactile, *([cfg.state_tactile] if cfg.state_tactile else [])):
+        cfg.env.tactile_mode(mode)
     if cfg.video_codec not in VIDEO_CRF:
         raise ValueError(f"--video-codec={cfg.video_codec!r} is not allowed; allowed: {', '.join(VIDEO_CRF)}")
-    if cfg.policy_noise < 0:
-        raise ValueError(f"--policy-noise={cfg.policy_noise} is not allowed; it must be >= 0")
     if cfg.resume and cfg.overwrite:
         raise ValueError("--resume and --overwrite exclude each other")
-    cfg.object_ids = expand_objects(cfg.objects)
-    for object_id in cfg.object_ids:  # a bad id is named here, not in a worker
-        try:
-            resolve_object(object_id)
-        except ValueError:
-            if ":" in object_id or "." in object_id:
-                raise
-            raise ValueError(f"unknown split or object {object_id!r}; splits: {', '.join(split_names())}") from None
 
 
 # ---------------------------------------------------------------- workers
-def _observation(base, obs, touch: TouchState) -> dict:
+def _observe(base, obs) -> dict:
     """The recorded features of the current state (before the action), but for the tactile
     ones, which `rollout` derives from the episode's touch states at its end; the TCP and
     object poses are the touch state's."""
+    touch = base.touch_state()
     return {
-        WRIST_KEY: obs["sensor_data"]["hand_camera"]["rgb"][0],
-        "observation.state": torch.cat([touch.hand_pose[0], obs["agent"]["gripper_width"][0, -1:]]),
-        "observation.environment_state": torch.cat([touch.object_pose[0], base.noisy_object_pose()[0]]),
+        "touch_state": touch,
+        WRIST_KEY: obs["sensor_data"]["hand_camera"]["rgb"],
+        "observation.state": torch.cat([base.agent.robot.get_qpos()[:, :7], obs["agent"]["gripper_width"][:, -1:],
+                                        touch.hand_pose], dim=1),
+        OBJECT_POSE_KEY: touch.object_pose,
+        "observation.environment_state": base.noisy_object_pose(),
     }
 
 
 def rollout(cfg: CollectConfig, env, policy, index: int, stop: threading.Event | None = None) -> Episode | None:
     """Episode `index`, or None if `stop` was set before it ended."""
     base = env.unwrapped
-    seed, object_index = cfg.seed + index, index % len(cfg.object_ids)
-    obs, _ = base.reset(seed=seed, options=dict(reconfigure=True, object_index=object_index))
-    policy.reset(seed)
-    frames, touch, done = [], [], False
-    while not done:
-        if stop is not None and stop.is_set():
-            return None
-        touch.append(base.touch_state())
-        observed = _observation(base, obs, touch[-1])
-        action = policy.act(obs)
-        obs, reward, terminated, truncated, info = base.step(action)
-        done = bool(terminated[0] | truncated[0])
-        frames.append({**observed, "action": action[0], "next.reward": reward[:1].float(),
-                       "next.done": torch.tensor([done]), "next.success": info["success"][:1]})
-    stacked = {key: torch.stack([f[key] for f in frames]) for key in frames[0]}
-    field = base.recorded_tactile_field(TouchState.cat(touch))  # (T, 2, 50, 3)
-    stacked["observation.tactile"] = field.flatten(1)
+    seed, object_index = episode_plan(cfg.seed, index, len(cfg.env.object_ids))
+    record = run_episode(env, policy, seed, object_index, _observe, stop)
+    if record is None:
+        return None
+    steps = {key: value[:, 0] if isinstance(value, torch.Tensor) else value for key, value in record.steps.items()}
+    field = base.recorded_tactile_field(TouchState.cat(steps["touch_state"]))  # (T, 2, 50, 3)
+    stacked = {key: steps[key] for key in (WRIST_KEY, "observation.state", OBJECT_POSE_KEY, "action")}
+    if cfg.noisy_pose_observation:
+        stacked["observation.environment_state"] = steps["observation.environment_state"]
+    if cfg.state_tactile:
+        folded = cfg.env.tactile_mode(cfg.state_tactile).features(field)
+        stacked["observation.state"] = torch.cat([stacked["observation.state"], folded], dim=1)
+    stacked |= {"next.reward": steps["reward"][:, None], "next.done": steps["done"][:, None],
+                "next.success": steps["success"][:, None], TACTILE_FIELD_KEY: field.flatten(1)}
     for mode, spec in recorded_modes(cfg).items():
         stacked[tactile_key(mode)] = spec.features(field)
     arrays = {key: a.cpu().numpy() for key, a in stacked.items()}
     arrays = {key: a.astype(np.float32) if a.dtype.kind == "f" else a for key, a in arrays.items()}
-    meta = dict(episode_index=index, object=cfg.object_ids[object_index], seed=seed,
-                success=bool(info["success"][0]), grasp_reward=float(info["grasp_reward"][0]),
-                frames=len(frames), **base.episode_params[0])
-    return Episode(arrays, f"grasp the {meta['object']} and lift it", meta)
+    summary = record.summaries[0]
+    meta = dict(episode_index=index, object=summary["object"], seed=seed, success=summary["success"],
+                grasp_reward=summary["grasp_reward"], frames=record.frames, **base.episode_params[0])
+    return Episode(arrays, TASK, meta)
 
 
 def recorded_modes(cfg: CollectConfig) -> dict[str, TactileSpec]:
-    specs = {m: TactileSpec.parse(m, cfg.taxels) for m in cfg.tactile}
+    specs = {m: cfg.env.tactile_mode(m) for m in cfg.record_tactile}
     return {m: spec for m, spec in specs.items() if spec.dim}
 
 
@@ -184,11 +171,13 @@ WRITER_NICENESS = 10  # a writer's CPU share beside a simulation on one core: ~1
 def simulate(cfg: CollectConfig, runs: mp.Queue, episodes: mp.Queue):
     """A worker's simulating process: take runs of episode indices until the queue says None,
     put each finished episode in the journal and its index on the writer's queue."""
-    from maniskill_tactile import make_cpu_env
+    from maniskill_tactile.cpu_env import configure_env_process, freeze_process_objects, make_cpu_env
 
     stop = _stop_on_ctrl_c()
-    env = make_cpu_env(**cfg.env_kwargs())
-    policy = make_policy(cfg.policy, env.unwrapped, cfg.policy_noise)
+    configure_env_process()
+    env = make_cpu_env(cfg.env, obs_mode="rgb")
+    freeze_process_objects()
+    policy = load_policy(cfg.policy, env.unwrapped)
     while not stop.is_set() and (run := runs.get()) is not None:
         for index in run:
             if not journal_path(cfg.out, index).is_file():  # else simulated before an interruption
@@ -215,7 +204,8 @@ def write(cfg: CollectConfig, episodes: mp.Queue, results: mp.Queue):
     from maniskill_tactile.data.lerobot_patches import prepare_lerobot_writing
 
     prepare_lerobot_writing()
-    feats = features(cfg.wrist_camera_size, list(recorded_modes(cfg)), cfg.taxels, not cfg.images)
+    feats = features(cfg.env.wrist_camera_size, list(recorded_modes(cfg)), cfg.env.taxel_count, not cfg.images,
+                     cfg.state_tactile, cfg.noisy_pose_observation)
     shard = None
     while (index := episodes.get()) is not None:
         if index == END_OF_RUN:
@@ -241,6 +231,10 @@ def _prepare_output(cfg: CollectConfig) -> list[int]:
         if not config_path.is_file():
             raise ValueError(f"--resume: {str(cfg.out)!r} holds no collection to resume ({CONFIG_FILE} missing)")
         recorded, requested = json.loads(config_path.read_text()), cfg.record()
+        if recorded.get("schema_version") != SCHEMA_VERSION:
+            raise ValueError(f"--resume: {str(cfg.out)!r} was collected with dataset schema "
+                             f"{recorded.get('schema_version', 1)}, this version writes schema {SCHEMA_VERSION}; "
+                             "collect into a new folder")
         changed = sorted(k for k in set(recorded) | set(requested) if recorded.get(k) != requested.get(k))
         if changed:
             raise ValueError(f"--resume: option {changed[0]!r} differs from the collection in {str(cfg.out)!r}")
@@ -275,6 +269,8 @@ def split_into_runs(todo: list[int], workers: int, longest: int) -> list[list[in
 
 
 def run_collect(cfg: CollectConfig) -> int:
+    if cfg.preset is not None:
+        cfg = apply_preset(cfg, load_preset(cfg.preset), f"preset {str(cfg.preset)!r}")
     validate(cfg)
     todo = _prepare_output(cfg)
     from_journal = len(journaled(cfg.out))
@@ -306,7 +302,7 @@ def run_collect(cfg: CollectConfig) -> int:
 
         with tqdm(total=len(todo), unit="ep", dynamic_ncols=True) as bar:
             for done in range(1, len(todo) + 1):
-                result = _next_result(results, processes)
+                result = next_result(results, processes, "a collection worker")
                 frames, successes = frames + result["frames"], successes + result["success"]
                 elapsed = time.perf_counter() - start
                 bar.set_postfix_str(f"{done / elapsed:.2f} ep/s, {frames / elapsed:.0f} frames/s, "
@@ -314,7 +310,11 @@ def run_collect(cfg: CollectConfig) -> int:
                 bar.update()
     except RuntimeError as exc:  # a worker died; what it finished is on disk
         _stop(processes, terminate=True)
-        print(f"mstactile: error: {exc}", file=sys.stderr)
+        if not cfg.resume and not journaled(cfg.out) and not finished_shards(cfg.out):
+            shutil.rmtree(cfg.out)  # a run that failed to start leaves no folder to block the next
+            print(f"mstactile: error: {exc} before finishing an episode; nothing was written", file=sys.stderr)
+        else:
+            print(f"mstactile: error: {exc}; finished episodes are kept, rerun with --resume", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         _stop(processes, terminate=False)  # the writers finalize what they have (see _stop_on_ctrl_c)
@@ -323,7 +323,7 @@ def run_collect(cfg: CollectConfig) -> int:
               "rerun with --resume to finish", file=sys.stderr)
         return 130
     _stop(processes, terminate=False)
-    episodes = merge_shards(cfg.out, CONFIG_FILE)
+    episodes = merge_shards(cfg.out)
     print(f"wrote a LeRobot dataset of {episodes} episodes to {cfg.out.resolve()} "
           f"({time.perf_counter() - start:.1f} s)")
     return 0
@@ -340,15 +340,3 @@ def _stop(processes: list, terminate: bool, grace_s: float = 120.0):
         if process.is_alive():
             process.kill()
             process.join()
-
-
-def _next_result(results: mp.Queue, processes: list) -> dict:
-    """The next written episode; raises if a process died (what it finished is on disk)."""
-    while True:
-        try:
-            return results.get(timeout=1.0)
-        except queue.Empty:
-            dead = [p for p in processes if p.exitcode not in (None, 0)]
-            if dead:
-                raise RuntimeError(f"a collection worker exited with code {dead[0].exitcode}; "
-                                   "finished episodes are kept, rerun with --resume") from None

@@ -13,8 +13,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import tyro  # noqa: E402
 
-from maniskill_tactile.data.shards import EPISODES_FILE  # noqa: E402
-from maniskill_tactile.data.schema import TACTILE_FIELD_SHAPE, WRIST_KEY  # noqa: E402
+from maniskill_tactile.data.shards import CONFIG_FILE, EPISODES_FILE  # noqa: E402
+from maniskill_tactile.data.peak_forces import peak_force_summary  # noqa: E402
+from maniskill_tactile.data.schema import SCHEMA_VERSION, TACTILE_FIELD_KEY, TACTILE_FIELD_SHAPE, WRIST_KEY  # noqa: E402
 
 
 @dataclass
@@ -39,13 +40,33 @@ def load(root: Path):
     return LeRobotDataset("mstactile/inspect", root=root)
 
 
+def schema_version(root: Path) -> int | None:
+    """The maniskill-tactile schema a dataset was written with (1 before it was recorded; None
+    for a LeRobot dataset that `mstactile collect` did not write)."""
+    record = root / "meta" / CONFIG_FILE
+    return json.loads(record.read_text()).get("schema_version", 1) if record.is_file() else None
+
+
+def _print_peak_forces(peaks: dict):
+    episode, frame = peaks["episode_peak_pad_force"], peaks["pad_force"]
+    if not episode:
+        return
+    print(f"  peak pad force per episode (N): median {episode['p50']:.1f}, p90 {episode['p90']:.1f}, "
+          f"max {episode['p100']:.1f}; frames over the {peaks['sensor_range']['pad']:g} N pad range: "
+          f"{peaks['frames_over_pad_range']:.1%} ({peaks['episodes_over_pad_range']} of {peaks['episodes']} episodes); "
+          f"frame pad force p99 {frame['p99']:.1f} N")
+    worst = ", ".join(f"{w['episode']} ({w['peak_pad_force']:.0f} N)" for w in peaks["worst_episodes"][:3])
+    print(f"  highest-force episodes: {worst}")
+
+
 def run_inspect(cfg: InspectConfig) -> int:
     if cfg.frames < 1:
         raise ValueError(f"--frames={cfg.frames} is not allowed; it must be >= 1")
     dataset = load(cfg.dataset)
     episodes = [json.loads(line) for line in open(cfg.dataset / "meta" / EPISODES_FILE)] \
         if (cfg.dataset / "meta" / EPISODES_FILE).is_file() else []
-    print(f"dataset {cfg.dataset.resolve()}: LeRobot {dataset.meta.info['codebase_version']}, {dataset.fps} fps")
+    print(f"dataset {cfg.dataset.resolve()}: LeRobot {dataset.meta.info['codebase_version']}, {dataset.fps} fps, "
+          f"maniskill-tactile schema {schema_version(cfg.dataset)} (this version writes {SCHEMA_VERSION})")
     print(f"  episodes {dataset.num_episodes}, frames {dataset.num_frames}")
     if episodes:
         success = sum(e["success"] for e in episodes) / len(episodes)
@@ -54,6 +75,8 @@ def run_inspect(cfg: InspectConfig) -> int:
     print("  features:")
     for name, feature in dataset.meta.features.items():
         print(f"    {name}: {feature['dtype']} {tuple(feature['shape'])}")
+    if TACTILE_FIELD_KEY in dataset.meta.features:
+        _print_peak_forces(peak_force_summary(dataset))
 
     picks = np.linspace(0, dataset.num_frames - 1, cfg.frames).round().astype(int)
     fig, axes = plt.subplots(len(picks), 3, figsize=(11, 2.6 * len(picks)), squeeze=False,

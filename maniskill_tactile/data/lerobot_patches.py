@@ -212,11 +212,46 @@ def _interpolate(edges: np.ndarray, index: np.ndarray, before: np.ndarray, in_bi
     return np.where(is_edge, value, interpolated).astype(dtype)
 
 
+LEROBOT_VERSION = "0.4.4"  # the version these replacements were written against and tested with
+
+
+def replaced_names() -> list[tuple[object, str]]:
+    """(module, attribute) of every LeRobot name `prepare_lerobot_writing` replaces."""
+    from lerobot.datasets import lerobot_dataset
+
+    return [(lerobot_dataset, "embed_images"), (compute_stats, "RunningQuantileStats")]
+
+
+def check_lerobot():
+    """Refuse to patch a LeRobot other than the one the replacements were written for, or one
+    that no longer has (or no longer uses) a replaced name: a silent replacement of nothing would
+    keep "working" with LeRobot's slow code, or with ours where LeRobot changed its own."""
+    from importlib.metadata import version
+
+    if (installed := version("lerobot")) != LEROBOT_VERSION:
+        raise RuntimeError(f"maniskill_tactile.data.lerobot_patches targets lerobot {LEROBOT_VERSION}, "
+                           f"found {installed}: check each replaced name against it, then update LEROBOT_VERSION")
+    for module, name in replaced_names():
+        if not hasattr(module, name):
+            raise RuntimeError(f"lerobot {installed} has no {module.__name__}.{name}, which "
+                               "maniskill_tactile.data.lerobot_patches replaces")
+
+
+def set_streaming_crf(dataset, crf: int):
+    """LeRobot 0.4.4's create() fixes the streaming encoder's constant rate factor at AV1's 30."""
+    encoder = getattr(dataset, "_streaming_encoder", None)
+    if encoder is None or not hasattr(encoder, "crf"):
+        raise RuntimeError("LeRobotDataset has no _streaming_encoder.crf to set (a LeRobot other than "
+                           f"{LEROBOT_VERSION}?); see maniskill_tactile.data.lerobot_patches")
+    encoder.crf = crf
+
+
 def prepare_lerobot_writing():
     """The faster image embedding and statistics, and quiet per-episode output, in a writing process."""
     import datasets
     from lerobot.datasets import lerobot_dataset
 
+    check_lerobot()
     lerobot_dataset.embed_images = _embed_images_batched
     # get_feature_stats and the video encoder threads look the class up here when they need one
     compute_stats.RunningQuantileStats = VectorizedQuantileStats

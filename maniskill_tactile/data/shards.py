@@ -24,6 +24,7 @@ import numpy as np
 from maniskill_tactile.data.schema import FPS
 
 EPISODES_FILE = "mstactile_episodes.jsonl"  # our per-episode metadata, in each shard and in OUT/meta
+CONFIG_FILE = "mstactile_collection.json"  # the collection's options: in OUT, then in OUT/meta
 # video codec -> the encoder's constant rate factor: h264 at 23 and AV1 at LeRobot's 30 gave the
 # same picture quality on wrist frames (29.5 dB PSNR at 64 x 64)
 VIDEO_CRF = {"h264": 23, "libsvtav1": 30}
@@ -87,6 +88,8 @@ class ShardWriter:
         """`video_codec`: a key of VIDEO_CRF, or None where the frames are stored as images."""
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+        from maniskill_tactile.data.lerobot_patches import set_streaming_crf
+
         self.out, self.episodes = out, []
         self.tmp = out / "shards" / f".tmp-{first:06d}"
         shutil.rmtree(self.tmp, ignore_errors=True)
@@ -99,8 +102,8 @@ class ShardWriter:
                                              robot_type="panda_tactile", features=features, use_videos=use_videos,
                                              vcodec=video_codec or "libsvtav1", streaming_encoding=use_videos,
                                              encoder_queue_maxsize=0)
-        if use_videos:  # LeRobot 0.4.4's create() fixes the streaming encoder's crf at AV1's 30
-            self.dataset._streaming_encoder.crf = VIDEO_CRF[video_codec]
+        if use_videos:
+            set_streaming_crf(self.dataset, VIDEO_CRF[video_codec])
 
     def add(self, episode: Episode):
         for frame in episode.frames():
@@ -119,7 +122,7 @@ class ShardWriter:
             journal_path(self.out, meta["episode_index"]).unlink(missing_ok=True)
 
 
-def merge_shards(out: Path, config_file: str) -> int:
+def merge_shards(out: Path) -> int:
     """Merge the finished shards into one LeRobot dataset at `out`; returns the episode count."""
     from lerobot.datasets.aggregate import aggregate_datasets
 
@@ -130,7 +133,7 @@ def merge_shards(out: Path, config_file: str) -> int:
                        roots=shards, aggr_root=merging)
     lines = "".join((p / EPISODES_FILE).read_text() for p in shards)
     (merging / "meta" / EPISODES_FILE).write_text(lines)
-    shutil.move(str(out / config_file), merging / "meta" / config_file)
+    shutil.move(str(out / CONFIG_FILE), merging / "meta" / CONFIG_FILE)
     for part in merging.iterdir():
         part.rename(out / part.name)
     merging.rmdir()

@@ -16,13 +16,13 @@ from mani_skill.utils.structs.actor import Actor
 from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import GPUMemoryConfig, SceneConfig, SimConfig
 
+from maniskill_tactile.config import ENV_OPTIONS, EnvConfig
 from maniskill_tactile.envs.contacts import FingerContacts, read_finger_contacts
 from maniskill_tactile.envs.rendering import skip_brdf_table
 from maniskill_tactile.envs.visual_noise import PoseNoise
 from maniskill_tactile.kinematics import ArmIK
-from maniskill_tactile.objects import DEFAULT_OBJECTS, ObjectSpec, resolve_object
+from maniskill_tactile.objects import ObjectSpec, resolve_object
 from maniskill_tactile.objects.geometry import ObjectGeometry, object_geometry
-from maniskill_tactile.objects.splits import expand_objects
 from maniskill_tactile.randomization import (
     DEFAULT_LIGHTING,
     TEXTURE_FAMILIES,
@@ -34,7 +34,7 @@ from maniskill_tactile.randomization import (
 )
 from maniskill_tactile.robot.tactile_panda import REST_QPOS, ROBOT_BASE_POSE, PandaTactile
 from maniskill_tactile.robot.taxels import sensing_points
-from maniskill_tactile.tactile import TactileSpec, TouchState, tactile_field
+from maniskill_tactile.tactile import TouchState, tactile_field
 
 FINGER_LINKS = ["panda_leftfinger", "panda_rightfinger"]
 WRIST_CAMERA = "hand_camera"
@@ -53,7 +53,7 @@ class TactileGraspEnv(BaseEnv):
     `episode_steps` steps a stability check keeps the commanded gripper width, lifts the hand
     10 cm, holds, and pushes the object with random forces; the episode then terminates.
 
-    **Observations** (each stacked over the last `memory` frames, oldest first):
+    **Observations** (each stacked over the last `frame_stack` frames, oldest first):
     - agent: TCP pose (world, 7) and gripper width (1)
     - extra: tactile state (`tactile` mode), time remaining (1), and in state observation modes
       the noisy object pose (7) plus the object's one-hot id (not stacked); in rgb modes the
@@ -80,53 +80,31 @@ class TactileGraspEnv(BaseEnv):
     def __init__(
         self,
         *args,
+        config: EnvConfig | None = None,
         robot_uids: str = "panda_tactile",
-        objects: str | tuple[str, ...] | list[str] = DEFAULT_OBJECTS,
-        tactile: str = "V",
-        taxels: int = 12,
-        memory: int = 5,
-        wrist_camera_size: int = 64,
-        outside_camera_size: int = 256,
-        episode_steps: int = 100,
-        visual_noise_offset: float = 0.3,
-        visual_noise_ou: float = 0.3,
-        texture_folder: str | None = None,
-        randomize_texture: bool = True,
-        randomize_lighting: bool = True,
-        shake_force: float = 0.5,
-        robot_init_qpos_noise: float = 0.02,
         num_envs: int = 1,
         reconfiguration_freq: int | None = None,
         render_backend: str | None = None,
         **kwargs,
     ):
-        self.tactile_spec = TactileSpec.parse(tactile, taxels)
-        for name, value in dict(memory=memory, wrist_camera_size=wrist_camera_size,
-                                outside_camera_size=outside_camera_size, episode_steps=episode_steps).items():
-            if not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name}={value!r} is not allowed; it must be a positive integer")
-        for name, value in dict(visual_noise_offset=visual_noise_offset, visual_noise_ou=visual_noise_ou,
-                                shake_force=shake_force, robot_init_qpos_noise=robot_init_qpos_noise).items():
-            if not value >= 0:
-                raise ValueError(f"{name}={value!r} is not allowed; it must be >= 0")
-        object_ids = expand_objects(objects)
-        if not object_ids:
-            raise ValueError("objects=() is not allowed; give at least one object id or split name")
-        self.object_specs: list[ObjectSpec] = [resolve_object(o) for o in object_ids]
-        self.textures = texture_folder and texture_images(texture_folder)
-        self.memory = memory
-        self.wrist_camera_size = wrist_camera_size
-        self.outside_camera_size = outside_camera_size
-        self.episode_steps = episode_steps
-        self.randomize_texture = randomize_texture
-        self.randomize_lighting = randomize_lighting
-        self.shake_force = shake_force
-        self.robot_init_qpos_noise = robot_init_qpos_noise
-        self.pose_noise = PoseNoise(visual_noise_offset, visual_noise_ou)
+        # Task options come as one EnvConfig, or as its field names (gym.make(..., tactile="V")),
+        # which then override the config's; the remaining kwargs are ManiSkill's.
+        task_options = {k: kwargs.pop(k) for k in list(kwargs) if k in ENV_OPTIONS}
+        if config is None:
+            config = EnvConfig(**task_options)
+        elif task_options:
+            config = config.replace(**task_options)
+        self.config = config
+        cfg = self.config
+        self.tactile_spec = cfg.tactile_spec
+        self.object_specs: list[ObjectSpec] = [resolve_object(o) for o in cfg.object_ids]
+        self.textures = cfg.texture_folder and texture_images(cfg.texture_folder)
+        self.episode_steps = cfg.episode_steps
+        self.pose_noise = PoseNoise(cfg.visual_noise_offset, cfg.visual_noise_ou_std)
         self._in_stability_check = False
         self._shake = None
         if reconfiguration_freq is None:  # a new object every episode where it is cheap (CPU)
-            reconfiguration_freq = 1 if num_envs == 1 and len(object_ids) > 1 else 0
+            reconfiguration_freq = 1 if num_envs == 1 and len(cfg.object_ids) > 1 else 0
         if render_backend is None:
             render_backend = "gpu" if torch.cuda.is_available() else "cpu"
         super().__init__(*args, robot_uids=robot_uids, num_envs=num_envs,
@@ -147,14 +125,14 @@ class TactileGraspEnv(BaseEnv):
     @property
     def _default_sensor_configs(self):
         return [
-            CameraConfig(WRIST_CAMERA, sapien.Pose(), self.wrist_camera_size, self.wrist_camera_size,
+            CameraConfig(WRIST_CAMERA, sapien.Pose(), self.config.wrist_camera_size, self.config.wrist_camera_size,
                          fov=np.pi / 2, near=0.01, far=10, mount=self.agent.robot.links_map["camera_link"])
         ]
 
     @property
     def _default_human_render_camera_configs(self):
         pose = sapien_utils.look_at([0.3, 0.4, 0.35], [-0.1, 0.0, 0.1])
-        size = self.outside_camera_size
+        size = self.config.outside_camera_size
         return CameraConfig("render_camera", pose, size, size, 1.0, 0.01, 10)
 
     def _setup_sensors(self, options: dict):
@@ -201,6 +179,7 @@ class TactileGraspEnv(BaseEnv):
         n = self.num_envs
         self.grasp_fraction = torch.zeros(n, device=self.device)
         self.check_done = torch.zeros(n, dtype=torch.bool, device=self.device)
+        self.stalled_steps = torch.zeros(n, device=self.device)
         self.episode_params: list[dict] = [dict() for _ in range(n)]
         self._memory: dict[str, torch.Tensor] = {}
         self._memory_step = torch.full((n,), -1, device=self.device, dtype=torch.long)
@@ -217,7 +196,7 @@ class TactileGraspEnv(BaseEnv):
         with torch.device(self.device):
             b = len(env_idx)
             self.table_scene.initialize(env_idx)
-            noise = self._batched_episode_rng[env_idx].normal(0, self.robot_init_qpos_noise, (7,))
+            noise = self._batched_episode_rng[env_idx].normal(0, self.config.robot_init_qpos_noise, (7,))
             qpos = torch.as_tensor(REST_QPOS, dtype=torch.float32).repeat(b, 1)
             qpos[:, :7] += torch.as_tensor(np.asarray(noise), dtype=torch.float32).reshape(b, 7)
             self.agent.reset(qpos)
@@ -233,6 +212,7 @@ class TactileGraspEnv(BaseEnv):
             self.pose_noise.reset(env_idx, self.num_envs, self._batched_episode_rng, self.device)
             self.grasp_fraction[env_idx] = 0
             self.check_done[env_idx] = False
+            self.stalled_steps[env_idx] = 0
             self._memory_step[env_idx] = -1
             # PhysX's contact list still describes the previous episode until the next physics step.
             self._contacts_valid[env_idx] = False
@@ -241,7 +221,7 @@ class TactileGraspEnv(BaseEnv):
     def _randomize_appearance(self, i: int, rng: np.random.RandomState) -> dict:
         """Table texture and lighting of sub-scene i; returns their parameters for the record."""
         params = {}
-        if self.randomize_texture:
+        if self.config.randomize_texture:
             if self.textures:
                 path = self.textures[rng.randint(len(self.textures))]
                 image, params["texture"] = load_texture_image(path), str(path)
@@ -254,7 +234,7 @@ class TactileGraspEnv(BaseEnv):
             for material in self.table_materials[i]:
                 material.base_color = [1.0, 1.0, 1.0, 1.0]
                 material.base_color_texture = texture
-        if self.randomize_lighting:
+        if self.config.randomize_lighting:
             lighting = random_lighting(rng)
             _apply_lighting(self.scene.sub_scenes[min(i, len(self.scene.sub_scenes) - 1)], lighting)
             params["lighting"] = lighting.to_dict()
@@ -272,9 +252,8 @@ class TactileGraspEnv(BaseEnv):
             gripper_width=qpos[:, 7:8] + qpos[:, 8:9],
             tactile=self._tactile_state(),
             time_remaining=(1 - self.elapsed_steps.float() / self.episode_steps)[:, None],
+            object_pose=self.noisy_object_pose(),  # observed in state modes; see perceived_object_state
         )
-        if self.obs_mode in ("state", "state_dict"):
-            frame["object_pose"] = self.noisy_object_pose()
         return frame
 
     def _update_memory(self):
@@ -289,7 +268,7 @@ class TactileGraspEnv(BaseEnv):
         for key, value in frame.items():
             value = value.float()[:, None, :]
             if key not in self._memory:
-                self._memory[key] = value.repeat(1, self.memory, 1)
+                self._memory[key] = value.repeat(1, self.config.frame_stack, 1)
             pushed = torch.cat([self._memory[key][:, 1:], value], dim=1)
             pushed = torch.where(fresh, value.expand_as(pushed), pushed)
             self._memory[key] = torch.where(new[:, None, None], pushed, self._memory[key])
@@ -303,10 +282,14 @@ class TactileGraspEnv(BaseEnv):
 
     def _get_obs_extra(self, info: dict):
         obs = dict(tactile=self._stacked("tactile"), time_remaining=self._stacked("time_remaining"))
-        if "object_pose" in self._memory:
-            obs["object_pose"] = self._stacked("object_pose")
-            obs["object_id"] = torch.nn.functional.one_hot(self.object_index, len(self.object_specs)).float()
+        if self.obs_mode in ("state", "state_dict"):
+            obs["object_pose"], obs["object_id"] = self.perceived_object_state()
         return obs
+
+    def perceived_object_state(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """What the state-based experiments perceive, in any obs mode: the noisy object pose of the
+        last `frame_stack` steps (N, 7F) and the object's one-hot id (N, number of objects)."""
+        return self._stacked("object_pose"), torch.nn.functional.one_hot(self.object_index, len(self.object_specs)).float()
 
     def noisy_object_pose(self) -> torch.Tensor:
         """(N, 7) object pose as perception reports it: true position + offset + OU noise."""
@@ -371,47 +354,52 @@ class TactileGraspEnv(BaseEnv):
         return torch.cat([targets[:, :7], targets[:, 7:8] * 2], dim=1)
 
     def _stability_check(self, ending: torch.Tensor):
-        """Settle, lift the hand 10 cm, hold, then push the object in random directions, keeping the
+        """Settle, lift the hand, hold, then push the object in random directions, keeping the
         gripper width the policy last commanded; record t_inhand / t_total over hold + push.
 
-        Runs inside the final step of the envs in `ending`; the other envs (GPU partial resets)
-        keep their drive targets meanwhile.
+        Runs inside the final step of the envs in `ending`. PhysX steps every sub-scene at once,
+        so on the GPU backend the other envs (reset at other times) spend these control steps
+        holding their drive targets: their physics time advances, their `elapsed_steps` does
+        not, and `info["stalled_steps"]` counts how many such steps each env has held.
         """
+        check = self.config.stability_check
         self._in_stability_check = True
         hold = self._hold_action()
         start_arm = hold[:, :7].clone()
-        lifted = Pose.create_from_pq(self.agent.tcp.pose.p + torch.tensor([0, 0, 0.1], device=self.device),
+        lifted = Pose.create_from_pq(self.agent.tcp.pose.p + torch.tensor([0, 0, check.lift_height], device=self.device),
                                      self.agent.tcp.pose.q)
         lift_arm, _ = self.arm_ik.solve(lifted, self.agent.robot.get_qpos())
         rest_z = self.obj.pose.p[:, 2].clone()
         inhand_steps = torch.zeros(self.num_envs, device=self.device)
-        settle, lift, hold_steps, pushes, push_steps = 5, 20, 10, 4, 5
-        plan = [("settle", i) for i in range(settle)] + [("lift", i) for i in range(lift)]
-        plan += [("hold", i) for i in range(hold_steps)] + [("push", i) for i in range(pushes * push_steps)]
-        for phase, i in plan:
-            arm = start_arm
-            if phase == "lift":
-                s = (i + 1) / lift
+        for step in range(check.total_steps):
+            lift_step = step - check.settle_steps
+            if lift_step < 0:
+                arm = start_arm
+            elif lift_step < check.lift_steps:
+                s = (lift_step + 1) / check.lift_steps
                 arm = start_arm + (lift_arm - start_arm) * (0.5 - 0.5 * np.cos(np.pi * s))
-            elif phase in ("hold", "push"):
+            else:
                 arm = lift_arm
-            if phase == "push" and i % push_steps == 0:
+            push_step = lift_step - check.lift_steps - check.hold_steps
+            if push_step >= 0 and push_step % check.push_steps == 0:
                 self._shake = self._random_push(ending)
             self._step_action(torch.where(ending[:, None], torch.cat([arm, hold[:, 7:]], dim=1), hold))
-            if phase in ("hold", "push"):
+            if lift_step >= check.lift_steps:  # hold and push steps are judged
                 inhand_steps += self._object_in_hand(rest_z).float()
         self._shake = None
-        total = hold_steps + pushes * push_steps
-        self.grasp_fraction = torch.where(ending, inhand_steps / total, self.grasp_fraction)
+        self.stalled_steps += (~ending).float() * check.total_steps
+        self.grasp_fraction = torch.where(ending, inhand_steps / check.judged_steps, self.grasp_fraction)
         self.check_done = self.check_done | ending
         self._in_stability_check = False
 
     def _random_push(self, ending: torch.Tensor) -> torch.Tensor:
-        directions = np.stack([rng.normal(size=3) for rng in self._batched_episode_rng.rngs])
-        directions /= np.linalg.norm(directions, axis=1, keepdims=True)
-        force = torch.as_tensor(directions, dtype=torch.float32, device=self.device)
-        force = force * (self.shake_force * 9.81 * self.object_mass)[:, None]
-        return force * ending[:, None]
+        """A push of the ending envs' objects, each direction drawn from its own env's RNG only
+        (so one env's randomness never depends on its neighbours' episodes)."""
+        force = torch.zeros((self.num_envs, 3), device=self.device)
+        for i in ending.nonzero()[:, 0].tolist():
+            direction = self._batched_episode_rng[i].normal(size=3)
+            force[i] = torch.as_tensor(direction / np.linalg.norm(direction), dtype=torch.float32)
+        return force * (self.config.stability_check.push_force * 9.81 * self.object_mass)[:, None]
 
     def _object_in_hand(self, rest_z: torch.Tensor) -> torch.Tensor:
         touching = self.contacts().with_object.norm(dim=-1) > CONTACT_THRESHOLD_N
@@ -435,6 +423,7 @@ class TactileGraspEnv(BaseEnv):
             grasp_reward=torch.where(self.check_done, GRASP_REWARD * self.grasp_fraction,
                                      torch.zeros_like(self.grasp_fraction)),
             t_inhand_fraction=self.grasp_fraction.clone(),
+            stalled_steps=self.stalled_steps.clone(),
         )
 
     def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):

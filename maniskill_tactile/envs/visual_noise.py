@@ -1,5 +1,5 @@
 """Imperfect perception of the object pose: a per-episode offset plus an Ornstein-Uhlenbeck
-process, both on the position and given in centimetres (the paper's default magnitude is 0.3)."""
+process, both on the position (the paper's default magnitude is 0.3 cm)."""
 
 import numpy as np
 import torch
@@ -9,11 +9,12 @@ OU_THETA = 1.0  # 1/s, mean reversion rate
 
 
 class PoseNoise:
-    """Batched noise state: `value` (N, 3) metres is added to the true object position."""
+    """Batched noise state: `value` (N, 3) metres is added to the true object position. Each env
+    draws from its own episode RNG only, so partial resets leave the other envs' noise alone."""
 
-    def __init__(self, offset_cm: float, ou_std_cm: float):
-        self.offset_m = offset_cm / 100
-        self.ou_std_m = ou_std_cm / 100  # stationary standard deviation of the OU process
+    def __init__(self, offset_m: float, ou_std_m: float):
+        self.offset_m = offset_m  # half-width of the uniform offset
+        self.ou_std_m = ou_std_m  # stationary standard deviation of the OU process
         self.offset: torch.Tensor | None = None
         self.ou: torch.Tensor | None = None
         self.rngs: list[np.random.RandomState] = []
@@ -35,10 +36,11 @@ class PoseNoise:
 
     def advance(self, mask: torch.Tensor):
         """One control step of the OU process for the envs in `mask`."""
-        if not mask.any():
+        idx = mask.nonzero()[:, 0].tolist()
+        if not idx:
             return
         sigma = self.ou_std_m * np.sqrt(2 * OU_THETA)
-        eps = torch.as_tensor(np.stack([rng.normal(size=3) for rng in self.rngs]), dtype=torch.float32,
+        eps = torch.as_tensor(np.stack([self.rngs[i].normal(size=3) for i in idx]), dtype=torch.float32,
                               device=self.ou.device)
-        step = -OU_THETA * self.ou * CONTROL_DT + sigma * np.sqrt(CONTROL_DT) * eps
-        self.ou = torch.where(mask[:, None], self.ou + step, self.ou)
+        ou = self.ou[idx]
+        self.ou[idx] = ou + (-OU_THETA * ou * CONTROL_DT + sigma * np.sqrt(CONTROL_DT) * eps)

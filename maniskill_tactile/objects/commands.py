@@ -15,11 +15,12 @@ import tyro
 from maniskill_tactile.objects.geometry import object_geometry
 from maniskill_tactile.objects.sources import resolve_object
 from maniskill_tactile.objects.splits import (
-    SPLITS_DIR,
     check_split,
     draw_splits,
     load_split,
     source_candidates,
+    split_names,
+    splits_dir,
 )
 from maniskill_tactile.objects.spec import ObjectSpec
 
@@ -27,19 +28,24 @@ SplitName = Annotated[str, tyro.conf.Positional, tyro.conf.arg(
     metavar="SPLIT", help="split name, e.g. train10, train100, heldout, ycb_train10, ycb_heldout")]
 
 
+SplitOrObject = Annotated[str, tyro.conf.Positional, tyro.conf.arg(
+    metavar="SPLIT|OBJECT", help="a split name (train10, ycb_heldout, ...), an object id (pybullet:mug, "
+    "box:0.04x0.04x0.05) or a mesh or URDF path")]
+
+
 @dataclass
 class ListSplit:
-    """Print the object ids of a split."""
+    """Print the object ids of a split, each with its mass (kg) and scale."""
 
     split: SplitName
 
 
 @dataclass
 class ValidateSplit:
-    """Check a split: counts, no duplicates, disjoint from its held-out partner, every object
-    resolves, loads in PhysX and passes the graspability filter."""
+    """Check a split (counts, no duplicates, disjoint from its held-out partner) or one object:
+    every object resolves, loads in PhysX and passes the graspability filter."""
 
-    split: SplitName
+    split: SplitOrObject
 
 
 @dataclass
@@ -56,7 +62,7 @@ class PreviewSplit:
 @dataclass
 class BuildSplits:
     """Measure every object of a source (graspability) and draw its splits with a seed; writes
-    the split files and the measurements to objects/splits/."""
+    the split files and the measurements to the splits folder (maniskill_tactile/objects/splits/)."""
 
     source: str = "random"
     """random (pybullet's 1000 objects) or ycb (needs $MS_ASSET_DIR)"""
@@ -68,37 +74,48 @@ class BuildSplits:
 
 def run_list(cfg: ListSplit) -> int:
     split = load_split(cfg.split)
-    print("\n".join(split.objects))
+    for object_id in split.objects:
+        try:
+            spec = resolve_object(object_id)
+            print(f"{object_id}\t{spec.mass:.3f} kg\tscale {spec.scale[0]:.3g}")
+        except ValueError as exc:  # a YCB id without the download: still listed
+            print(f"{object_id}\t? ({exc})")
     print(f"# {split.name}: {len(split.objects)} objects from {split.source} (seed {split.seed})")
     return 0
 
 
-def _physx_load(spec: ObjectSpec):
-    """Build the object's collision in a bare PhysX scene: catches meshes SAPIEN cannot use."""
+def _physx_load(spec: ObjectSpec) -> float:
+    """Build the object's collision in a bare PhysX scene (catches meshes SAPIEN cannot use);
+    returns the mass PhysX gives it."""
     scene = sapien.Scene([sapien.physx.PhysxCpuSystem()])
     builder = scene.create_actor_builder()
     builder.add_multiple_convex_collisions_from_file(str(spec.collision_path), scale=list(spec.scale),
                                                      density=spec.density)
-    builder.build()
+    return builder.build().find_component_by_type(sapien.physx.PhysxRigidDynamicComponent).mass
+
+
+def _object_problems(object_id: str) -> list[str]:
+    """Why an object cannot be used (empty when it resolves, loads in PhysX and is graspable)."""
+    try:
+        spec = resolve_object(object_id)
+        _physx_load(spec)
+        return [] if object_geometry(spec).graspable else [f"{object_id}: fails the graspability filter"]
+    except (ValueError, RuntimeError) as exc:
+        return [f"{object_id}: {exc}"]
 
 
 def run_validate(cfg: ValidateSplit) -> int:
     start = time.perf_counter()
-    split = load_split(cfg.split)
-    problems = check_split(split)
-    for object_id in split.objects:
-        try:
-            spec = resolve_object(object_id)
-            _physx_load(spec)
-            if not object_geometry(spec).graspable:
-                problems.append(f"{object_id}: fails the graspability filter")
-        except (ValueError, RuntimeError) as exc:
-            problems.append(f"{object_id}: {exc}")
+    if cfg.split in split_names():
+        split = load_split(cfg.split)
+        problems = check_split(split) + [p for object_id in split.objects for p in _object_problems(object_id)]
+        summary = (f"{split.name}: {len(split.objects)} objects from {split.source}, "
+                   f"disjoint from {', '.join(split.disjoint_from) or '-'}")
+    else:
+        problems, summary = _object_problems(cfg.split), f"{cfg.split}: one object"
     for problem in problems:
         print(f"FAIL {problem}")
-    partners = ", ".join(split.disjoint_from) or "-"
-    print(f"{split.name}: {len(split.objects)} objects from {split.source}, disjoint from {partners}; "
-          f"{len(problems)} problems ({time.perf_counter() - start:.1f} s)")
+    print(f"{summary}; {len(problems)} problems ({time.perf_counter() - start:.1f} s)")
     return 0 if not problems else 1
 
 
@@ -153,10 +170,11 @@ def run_build_splits(cfg: BuildSplits) -> int:
         measured = dict(zip(candidates, pool.map(measure, candidates, chunksize=4)))
     graspable = [k for k, m in measured.items() if m["graspable"]]
     splits = draw_splits(cfg.source, graspable, cfg.seed)
-    SPLITS_DIR.mkdir(parents=True, exist_ok=True)
-    (SPLITS_DIR / f"{cfg.source}_graspability.json").write_text(json.dumps(measured, indent=1) + "\n")
+    folder = splits_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / f"{cfg.source}_graspability.json").write_text(json.dumps(measured, indent=1) + "\n")
     for split in splits:
-        (SPLITS_DIR / f"{split.name}.json").write_text(split.to_json())
+        (folder / f"{split.name}.json").write_text(split.to_json())
     print(f"{cfg.source}: {len(graspable)}/{len(candidates)} objects graspable "
           f"({time.perf_counter() - start:.0f} s); wrote " + ", ".join(f"{s.name} ({len(s.objects)})" for s in splits))
     return 0

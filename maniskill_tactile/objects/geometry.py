@@ -22,6 +22,7 @@ SURFACE_SPACING = 2.5e-3  # mean distance between surface samples (the skin mode
 MAX_SURFACE_SAMPLES = 8192
 FRICTION_CONE_COS = np.cos(np.arctan(0.5))  # antipodal test with friction coefficient 0.5
 MAX_GRASP_WIDTH = 0.075  # below the gripper's 0.08 m opening
+FIT_WIDTH = 0.065  # m: an object too wide to grasp is scaled so its narrowest grasp is this wide
 MIN_REST_MARGIN = 4e-3  # a resting pose must keep its centre of mass this far inside the support
 # Top-down grasps (what the scripted controller executes):
 MIN_TCP_HEIGHT = 0.012  # the fingertips reach 9.5 mm below the TCP
@@ -74,7 +75,7 @@ def rest_margin(mesh: trimesh.Trimesh, pose: np.ndarray) -> float:
     return float(-(hull.equations[:, :2] @ com + hull.equations[:, 2]).max())
 
 
-def antipodal_grasps(mesh: trimesh.Trimesh, n_samples: int = 800, seed: int = 0):
+def antipodal_grasps(mesh: trimesh.Trimesh, n_samples: int = 800, seed: int = 0, max_width: float = MAX_GRASP_WIDTH):
     """Pairs of surface points whose outward normals both lie in the friction cone of their axis."""
     points, faces = trimesh.sample.sample_surface(mesh, n_samples, seed=seed)
     normals = mesh.face_normals[faces]
@@ -85,7 +86,7 @@ def antipodal_grasps(mesh: trimesh.Trimesh, n_samples: int = 800, seed: int = 0)
     q_i = -np.einsum("ijk,ik->ij", axis, normals)
     q_j = np.einsum("ijk,jk->ij", axis, normals)
     quality = np.minimum(q_i, q_j)
-    ok = (quality > FRICTION_CONE_COS) & (width > 5e-3) & (width < MAX_GRASP_WIDTH)
+    ok = (quality > FRICTION_CONE_COS) & (width > 5e-3) & (width < max_width)
     i, j = np.nonzero(np.triu(ok))
     centres = (points[i] + points[j]) / 2
     return centres, axis[i, j], width[i, j], quality[i, j]
@@ -106,10 +107,16 @@ def top_down_grasps(geometry: ObjectGeometry, pose: np.ndarray):
     return tcp, axes, surface, ok
 
 
+def surface_samples(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    """(P, 3) float32 points about SURFACE_SPACING apart on the surface, and their outward normals."""
+    count = int(np.clip(mesh.area / SURFACE_SPACING**2, 1024, MAX_SURFACE_SAMPLES))
+    points, faces = trimesh.sample.sample_surface_even(mesh, count, seed=0)
+    return points.astype(np.float32), mesh.face_normals[faces].astype(np.float32)
+
+
 def _compute(spec: ObjectSpec) -> ObjectGeometry:
     mesh = spec.mesh()
-    count = int(np.clip(mesh.area / SURFACE_SPACING**2, 1024, MAX_SURFACE_SAMPLES))
-    surface, faces = trimesh.sample.sample_surface_even(mesh, count, seed=0)
+    surface, normals = surface_samples(mesh)
     poses, probs = mesh.compute_stable_poses(n_samples=1, threshold=0.02)
     if len(poses) == 0:  # degenerate meshes: rest on the bounding box bottom
         poses, probs = np.eye(4)[None], np.ones(1)
@@ -122,11 +129,31 @@ def _compute(spec: ObjectSpec) -> ObjectGeometry:
     probs = np.asarray(probs) / np.sum(probs)
     centres, axes, widths, quality = antipodal_grasps(mesh)
     geometry = ObjectGeometry(
-        surface.astype(np.float32), mesh.face_normals[faces].astype(np.float32), np.asarray(poses), probs,
+        surface, normals, np.asarray(poses), probs,
         centres, axes, widths, quality, np.sort(mesh.bounding_box_oriented.extents), 0.0,
     )
     graspable = sum(p for pose, p in zip(poses, probs) if top_down_grasps(geometry, pose)[3].any())
     return replace(geometry, graspable_poses=float(graspable))
+
+
+def gripper_fit_factor(spec: ObjectSpec) -> float:
+    """Uniform scale that makes a real-world object graspable: 1 (its real size) when some
+    resting pose has a top-down antipodal grasp within the opening; otherwise the factor that
+    makes its narrowest antipodal grasp with a near-horizontal axis, over its resting poses,
+    FIT_WIDTH wide. Where that grasp is out of reach from above (a ball's equator), or there
+    is none, its smallest oriented-box side is made FIT_WIDTH wide instead."""
+    geometry = object_geometry(spec)
+    if geometry.graspable_poses > 0:
+        return 1.0
+    _, axes, widths, _ = antipodal_grasps(spec.mesh(), max_width=np.inf)
+    level = np.zeros(len(widths), dtype=bool)
+    for pose in geometry.stable_poses:
+        level |= np.abs(axes @ pose[2, :3]) < MAX_AXIS_TILT
+    box_factor = FIT_WIDTH / geometry.extents[0]
+    factor = FIT_WIDTH / widths[level].min() if level.any() else box_factor
+    if factor < 1.0 and object_geometry(spec.scaled(factor)).graspable_poses == 0:
+        factor = min(factor, box_factor)
+    return float(min(1.0, factor))
 
 
 def _content_key(spec: ObjectSpec) -> str:

@@ -7,15 +7,24 @@
   box:LxWxH, cylinder:RxH, sphere:R   primitives (metres)
   PATH             a URDF, or a mesh file (.obj .stl .ply .glb .gltf .off)
 
-Sizes: real-world sources keep their size unless the smallest side exceeds what the gripper
-can span, then they are scaled down to fit; the procedural random objects (native size
-10-15 cm) are scaled so their middle side is 3-6 cm, drawn per object from its id.
+Sizes: real-world sources keep their real size whenever some resting pose has a top-down
+antipodal grasp within the gripper's opening; only the others are scaled down, by their
+narrowest grasp (`geometry.gripper_fit_factor`). The procedural random objects (native size
+10-15 cm, no real size) are scaled so their middle side is 3-6 cm, drawn per object from its id.
+
+Masses: a URDF's <inertial><mass> is the object's mass at the URDF's size (its density is kept
+when the object is scaled; a warning names a density outside 20-8000 kg/m^3, foam to steel).
+YCB objects take ManiSkill's density, primitives 500 kg/m^3, and bare meshes and URDFs without
+a mass DEFAULT_DENSITY, 600 kg/m^3: the collision parts are solid, and most household objects
+are hollow or part-filled plastic, lighter than solid polypropylene (~900 kg/m^3).
 """
 
 import hashlib
 import json
 import os
+import warnings
 import xml.etree.ElementTree as ET
+from dataclasses import replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -24,7 +33,8 @@ import pybullet_data
 import trimesh
 
 from maniskill_tactile.objects.decompose import convex_decomposition
-from maniskill_tactile.objects.spec import ObjectSpec, write_once
+from maniskill_tactile.objects.geometry import gripper_fit_factor
+from maniskill_tactile.objects.spec import ObjectSpec, check_solid, collision_volume, write_once
 from maniskill_tactile.paths import cache_dir
 
 PYBULLET_DATA = Path(pybullet_data.getDataPath())
@@ -36,8 +46,8 @@ PYBULLET_EVERYDAY = {
     "jenga": "jenga/jenga.urdf",
 }
 RANDOM_COUNT = 1000
-FIT_WIDTH = 0.065  # m: the gripper opens 0.08; leave room to close around the object
-DEFAULT_DENSITY = 600.0  # kg/m^3, a plastic-like solid, for sources that give none
+DEFAULT_DENSITY = 600.0  # kg/m^3, for sources that give no mass (see the module docstring)
+PLAUSIBLE_DENSITY = (20.0, 8000.0)  # kg/m^3: foam to steel
 PRIMITIVE_COLOR = (0.85, 0.35, 0.15, 1.0)
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off")
 PYBULLET_LICENCE = "zlib (pybullet_data)"
@@ -51,25 +61,16 @@ def gso_root() -> Path:
     return Path(os.environ.get("MSTACTILE_GSO_DIR", Path.home() / "gso"))
 
 
-def _sorted_extents(mesh: trimesh.Trimesh) -> np.ndarray:
-    return np.sort(mesh.bounding_box_oriented.extents)
+def fit_to_gripper(spec: ObjectSpec) -> ObjectSpec:
+    """The spec at its real size, or scaled down where no resting pose can be grasped."""
+    factor = gripper_fit_factor(spec)
+    return spec if factor == 1.0 else spec.scaled(factor)
 
 
-def fit_to_gripper(mesh: trimesh.Trimesh) -> float:
-    """Uniform factor that brings a real-world object's smallest side within the gripper's span."""
-    return min(1.0, FIT_WIDTH / _sorted_extents(mesh)[0])
-
-
-def random_family_scale(object_id: str, mesh: trimesh.Trimesh) -> float:
-    """Factor that gives a procedural object a middle side of 3-6 cm, fixed per id."""
-    u = int(hashlib.sha256(object_id.encode()).hexdigest()[:8], 16) / 0xFFFFFFFF
-    return (0.03 + 0.03 * u) / _sorted_extents(mesh)[1]
-
-
-def _scaled(mesh_path: Path, scale: np.ndarray) -> trimesh.Trimesh:
-    mesh = _load_mesh(mesh_path)
-    mesh.apply_transform(np.diag([*scale, 1.0]))
-    return mesh
+def random_family_scale(spec: ObjectSpec) -> ObjectSpec:
+    """A procedural object with its middle side 3-6 cm, fixed per id."""
+    u = int(hashlib.sha256(spec.id.encode()).hexdigest()[:8], 16) / 0xFFFFFFFF
+    return spec.scaled((0.03 + 0.03 * u) / np.sort(spec.mesh().bounding_box_oriented.extents)[1])
 
 
 def _load_mesh(path: Path) -> trimesh.Trimesh:
@@ -79,8 +80,7 @@ def _load_mesh(path: Path) -> trimesh.Trimesh:
         mesh = trimesh.load(path, force="mesh")
     except Exception as exc:  # trimesh raises many types for corrupt files
         raise ValueError(f"object mesh file {str(path)!r} cannot be read: {exc}") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise ValueError(f"object mesh file {str(path)!r} contains no triangles")
+    check_solid(mesh, path)
     return mesh
 
 
@@ -139,19 +139,36 @@ def _from_urdf(object_id: str, urdf: Path, source: str, licence: str, size_fit) 
             collision = write_once(cache_dir("objects") / f"urdf_{digest}.obj", primitive)
         else:
             collision = convex_decomposition(visual)
-    factor = size_fit(_scaled(visual, scale))
     colour = visual_element.find("material/color")
     rgba = tuple(float(v) for v in colour.get("rgba").split()) if colour is not None else PRIMITIVE_COLOR
-    return ObjectSpec(object_id, visual, collision, tuple(float(s) for s in scale * factor),
-                      DEFAULT_DENSITY, source, licence, rgba)
+    spec = ObjectSpec(object_id, visual, collision, tuple(float(s) for s in scale), DEFAULT_DENSITY, source,
+                      licence, rgba)
+    mass = link.find("inertial/mass")
+    if mass is not None:
+        spec = replace(spec, density=_density_from_mass(spec, float(mass.get("value")), urdf))
+    return size_fit(spec)
+
+
+def _density_from_mass(spec: ObjectSpec, mass: float, urdf: Path) -> float:
+    """The density that gives the spec (at the URDF's size) the URDF's mass."""
+    volume = collision_volume(spec.collision_path) * float(np.prod(spec.scale))
+    if not mass > 0 or volume <= 0:
+        raise ValueError(f"URDF {str(urdf)!r}: mass {mass!r} kg over a collision volume of {volume:.3g} m^3 "
+                         "is not allowed; the mass must be positive and the collision solid")
+    density = mass / volume
+    low, high = PLAUSIBLE_DENSITY
+    if not low <= density <= high:
+        warnings.warn(f"{spec.id}: the URDF's mass {mass:g} kg over its volume {volume * 1e6:.0f} cm^3 is a "
+                      f"density of {density:.0f} kg/m^3, outside {low:g}-{high:g} (foam to steel); used as given",
+                      stacklevel=2)
+    return density
 
 
 def _random(object_id: str, number: str) -> ObjectSpec:
     if not (number.isdigit() and len(number) == 3 and int(number) < RANDOM_COUNT):
         raise ValueError(f"unknown object id {object_id!r}; the random family has random:000 to random:999")
     urdf = PYBULLET_DATA / "random_urdfs" / number / f"{number}.urdf"
-    return _from_urdf(object_id, urdf, "pybullet random_urdfs", PYBULLET_LICENCE,
-                      lambda mesh: random_family_scale(object_id, mesh))
+    return _from_urdf(object_id, urdf, "pybullet random_urdfs", PYBULLET_LICENCE, random_family_scale)
 
 
 def _pybullet(object_id: str, name: str) -> ObjectSpec:
@@ -176,25 +193,26 @@ def _ycb(object_id: str, model: str) -> ObjectSpec:
     if model not in info:
         raise ValueError(f"unknown object id {object_id!r}: no YCB model {model!r} in {str(root)!r}")
     folder = root / "models" / model
-    scale = info[model]["scales"][0]
-    factor = fit_to_gripper(_scaled(folder / "textured.obj", np.full(3, scale)))
-    return ObjectSpec(object_id, folder / "textured.obj", folder / "collision.ply", (scale * factor,) * 3,
-                      float(info[model].get("density", DEFAULT_DENSITY)), "ycb", "CC BY 4.0 (YCB object set)")
+    scale = float(info[model]["scales"][0])
+    _load_mesh(folder / "textured.obj")
+    return fit_to_gripper(ObjectSpec(object_id, folder / "textured.obj", folder / "collision.ply", (scale,) * 3,
+                                     float(info[model].get("density", DEFAULT_DENSITY)), "ycb",
+                                     "CC BY 4.0 (YCB object set)"))
 
 
 def _gso(object_id: str, name: str) -> ObjectSpec:
     visual = gso_root() / name / "meshes" / "model.obj"
     if not visual.is_file():
         raise ValueError(f"unknown object id {object_id!r}: no {str(visual)!r} (set MSTACTILE_GSO_DIR)")
-    factor = fit_to_gripper(_load_mesh(visual))
-    return ObjectSpec(object_id, visual, convex_decomposition(visual), (factor,) * 3, DEFAULT_DENSITY,
-                      "google scanned objects", "CC BY 4.0 (Google Scanned Objects)")
+    _load_mesh(visual)
+    return fit_to_gripper(ObjectSpec(object_id, visual, convex_decomposition(visual), (1.0,) * 3, DEFAULT_DENSITY,
+                                     "google scanned objects", "CC BY 4.0 (Google Scanned Objects)"))
 
 
 def _mesh_file(object_id: str, path: Path) -> ObjectSpec:
-    factor = fit_to_gripper(_load_mesh(path))
-    return ObjectSpec(object_id, path.resolve(), convex_decomposition(path), (factor,) * 3, DEFAULT_DENSITY,
-                      "mesh", "user-provided", PRIMITIVE_COLOR)
+    _load_mesh(path)
+    return fit_to_gripper(ObjectSpec(object_id, path.resolve(), convex_decomposition(path), (1.0,) * 3,
+                                     DEFAULT_DENSITY, "mesh", "user-provided", PRIMITIVE_COLOR))
 
 
 def _parse_sizes(object_id: str, text: str, count: int) -> list[float]:

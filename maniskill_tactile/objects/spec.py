@@ -1,10 +1,11 @@
 """The one interface every object source resolves to."""
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import trimesh
+from scipy.spatial import ConvexHull, QhullError
 
 
 @dataclass(frozen=True)
@@ -27,8 +28,55 @@ class ObjectSpec:
     def mesh(self) -> trimesh.Trimesh:
         """The scaled visual mesh (object frame), used for surface samples, poses and grasps."""
         mesh = trimesh.load(self.visual_path, force="mesh")
+        check_solid(mesh, self.visual_path)
         mesh.apply_transform(np.diag([*self.scale, 1.0]))
         return mesh
+
+    def scaled(self, factor: float) -> "ObjectSpec":
+        """The same object scaled uniformly by `factor`, its density kept."""
+        return replace(self, scale=tuple(float(s * factor) for s in self.scale))
+
+    @property
+    def mass(self) -> float:
+        """kg, as PhysX computes it: density x the volume of the scaled convex collision parts."""
+        return self.density * collision_volume(self.collision_path) * float(np.prod(self.scale))
+
+
+def check_solid(mesh: trimesh.Trimesh, path: Path):
+    """A one-line ValueError for a mesh with no triangles or no volume (all vertices in a plane)."""
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ValueError(f"object mesh file {str(path)!r} contains no triangles")
+    centred = mesh.vertices - mesh.vertices.mean(axis=0)
+    spread = np.linalg.svd(centred, compute_uv=False) if len(centred) >= 3 else np.zeros(3)
+    if len(spread) < 3 or spread[2] <= 1e-6 * spread[0]:
+        raise ValueError(f"object mesh file {str(path)!r} is flat: its vertices lie in a plane, it has no volume")
+
+
+def collision_volume(path: Path) -> float:
+    """Summed volume (m^3, unscaled) of the convex parts SAPIEN builds from a collision file:
+    one hull per "o" group of an .obj, per connected component of a .ply, else of the mesh."""
+    if path.suffix.lower() == ".obj":
+        vertices, groups = [], [[]]
+        for line in path.read_text().splitlines():
+            if line.startswith("v "):
+                vertices.append([float(v) for v in line.split()[1:4]])
+            elif line.startswith("o ") and groups[-1]:
+                groups.append([])
+            elif line.startswith("f "):
+                groups[-1] += [int(v.split("/")[0]) for v in line.split()[1:]]
+        vertices = np.asarray(vertices)
+        parts = [vertices[[i - 1 if i > 0 else len(vertices) + i for i in group]] for group in groups if group]
+    else:
+        mesh = trimesh.load(path, force="mesh")
+        pieces = mesh.split(only_watertight=False) if path.suffix.lower() == ".ply" else [mesh]
+        parts = [piece.vertices for piece in pieces]
+    volume = 0.0
+    for part in parts:
+        try:
+            volume += ConvexHull(part).volume
+        except QhullError:  # a flat part has no volume
+            pass
+    return volume
 
 
 def write_once(path: Path, mesh: trimesh.Trimesh) -> Path:

@@ -1,4 +1,5 @@
-"""Object splits: versioned JSON files in the repository's `objects/splits/` folder.
+"""Object splits: versioned JSON files shipped with the package (maniskill_tactile/objects/splits/,
+package data, so an installed wheel has them too; $MSTACTILE_SPLITS_DIR points elsewhere).
 
 A split lists object ids. Built-in family (pybullet random objects): `train10` within
 `train100`, and a disjoint `heldout`; YCB: `ycb_train10` and `ycb_heldout`. Splits are drawn
@@ -10,6 +11,7 @@ rebuilt and checked without recomputing every object.
 import json
 import os
 from dataclasses import dataclass
+from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +19,11 @@ import numpy as np
 from maniskill_tactile.objects.sources import RANDOM_COUNT, _ycb_info, ycb_root
 
 SPLIT_VERSION = 1
-SPLITS_DIR = Path(os.environ.get("MSTACTILE_SPLITS_DIR", Path(__file__).resolve().parents[2] / "objects" / "splits"))
+
+
+def splits_dir() -> Path:
+    """The folder of the split files: $MSTACTILE_SPLITS_DIR, else the package's own."""
+    return Path(os.environ.get("MSTACTILE_SPLITS_DIR") or str(files("maniskill_tactile.objects") / "splits"))
 
 
 @dataclass(frozen=True)
@@ -36,13 +42,13 @@ class Split:
 
 
 def split_names() -> list[str]:
-    return sorted(p.stem for p in SPLITS_DIR.glob("*.json") if not p.stem.endswith("_graspability"))
+    return sorted(p.stem for p in splits_dir().glob("*.json") if not p.stem.endswith("_graspability"))
 
 
 def load_split(name: str) -> Split:
-    path = SPLITS_DIR / f"{name}.json"
+    path = splits_dir() / f"{name}.json"
     if name.endswith("_graspability") or not path.is_file():
-        raise ValueError(f"unknown split {name!r}; splits in {str(SPLITS_DIR)!r}: {', '.join(split_names())}")
+        raise ValueError(f"unknown split {name!r}; splits in {str(splits_dir())!r}: {', '.join(split_names())}")
     data = json.loads(path.read_text())
     return Split(data["name"], data["source"], data["seed"], tuple(data["objects"]),
                  tuple(data["disjoint_from"]), data.get("contained_in"))

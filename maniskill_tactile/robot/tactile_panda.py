@@ -9,6 +9,7 @@ The URDF is generated from ManiSkill's own `panda_v3.urdf` (the `panda_wristcam`
 Collision geometry of the arm is unchanged.
 """
 
+import functools
 import hashlib
 import shutil
 import xml.etree.ElementTree as ET
@@ -101,8 +102,10 @@ def build_urdf_text() -> str:
     return ET.tostring(root, encoding="unicode")
 
 
+@functools.cache
 def generated_urdf_path() -> Path:
-    """Write the URDF (and the stock SRDF beside it) once per content hash; return its path."""
+    """Write the URDF (and the stock SRDF beside it) into the cache folder once per content hash,
+    the first time a process loads the robot (not on import); return its path."""
     text = build_urdf_text()
     digest = hashlib.sha256(text.encode()).hexdigest()[:12]
     path = cache_dir("robots") / f"panda_tactile_{digest}.urdf"
@@ -130,8 +133,11 @@ class PandaTactile(Panda):
     """Panda + wrist-camera mount + tactile fingertips. Action: 7 arm joint positions + gripper width."""
 
     uid = "panda_tactile"
-    urdf_path = str(generated_urdf_path())
     keyframes = dict()
+
+    @property
+    def urdf_path(self) -> str:  # ManiSkill reads it when it loads the robot
+        return str(generated_urdf_path())
 
     @property
     def _sensor_configs(self):

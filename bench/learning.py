@@ -1,0 +1,108 @@
+"""Learning check of the training stage (issue 15), a benchmark and not a test.
+
+With perfect vision (state mode: the noisy object pose and one-hot id) on 3 primitive objects
+(train/presets/state3.json), SAC with demo injection should grasp more often than the scripted
+policy with grasp-position noise (the pretraining data's policy, ~15% success on train10). The
+same run without demos is beside it. Each run trains `--steps` env steps into bench/results/
+learning/<run>/ (rerunning continues an interrupted run), then its policy is evaluated
+deterministically on its training objects; the curve is the training episodes' success rate
+(stochastic policy) from TensorBoard.
+
+    bench/run.sh learning               # or: .venv/bin/python bench/learning.py --steps 60000
+"""
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+RESULTS = Path(__file__).parent / "results" / "learning"
+RUNS = {"sac_demos": [], "sac_no_demos": ["--demo-episodes", "0"]}
+BASELINE = "scripted:0.025"  # the pretraining data's policy (encoders/README.md)
+
+
+def finished(run: Path, steps: int) -> bool:
+    import torch
+
+    checkpoint = run / "checkpoint.pt"
+    return checkpoint.is_file() and torch.load(checkpoint, weights_only=False)["counters"]["env_steps"] >= steps
+
+
+def success_curve(run: Path, window: int) -> list[tuple[int, float]]:
+    """(env step, success rate of the training episodes in the `window` steps before it)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run / "tb"), size_guidance={"scalars": 0})
+    events.Reload()
+    if "episode/success" not in events.Tags()["scalars"]:
+        return []
+    points = [(e.step, e.value) for e in events.Scalars("episode/success")]
+    steps, values = np.array([p[0] for p in points]), np.array([p[1] for p in points])
+    return [(int(end), float(values[(steps > end - window) & (steps <= end)].mean()))
+            for end in range(window, int(steps.max()) + 1, window) if ((steps > end - window) & (steps <= end)).any()]
+
+
+def evaluated_success(out: Path) -> dict:
+    results = json.loads((out / "results.json").read_text())
+    return {s["name"]: s["success"] for s in results["sets"]}
+
+
+def main():
+    from maniskill_tactile.cli.main import main as mstactile
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=60_000)
+    parser.add_argument("--runs", nargs="+", default=list(RUNS), choices=list(RUNS))
+    parser.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes per object")
+    args = parser.parse_args()
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    preset = json.loads(Path("train/presets/state3.json").read_text())
+    objects = preset["env"]["objects"]
+    summary = {"steps": args.steps, "objects": objects, "runs": {}}
+    for name in args.runs:
+        run = RESULTS / name
+        if not finished(run, args.steps):
+            resume = ["--resume"] if (run / "checkpoint.pt").is_file() else ["--overwrite"]
+            assert mstactile(["train", "--preset", "state3", "--out", str(run), "--total-steps", str(args.steps),
+                              "--checkpoint-every", "2000", "--no-progress",
+                              *resume, *RUNS[name]]) == 0
+        evaluation = run / "evaluation"
+        if not (evaluation / "results.json").is_file():
+            assert mstactile(["evaluate", "--policy", f"checkpoint:{run / 'policy'}", "--sets", "seen",
+                              "--episodes-per-object", str(args.eval_episodes), "--videos", "2",
+                              "--out", str(evaluation), "--overwrite"]) == 0
+        summary["runs"][name] = dict(curve=success_curve(run, 5000), evaluation=evaluated_success(evaluation))
+    baseline = RESULTS / "baseline"
+    if not (baseline / "results.json").is_file():
+        assert mstactile(["evaluate", "--policy", BASELINE, "--sets", *objects, "--episodes-per-object",
+                          str(args.eval_episodes), "--videos", "0", "--out", str(baseline), "--overwrite"]) == 0
+    summary["baseline"] = {BASELINE: evaluated_success(baseline)}
+    print(json.dumps(summary, indent=1))
+    (RESULTS / "summary.json").write_text(json.dumps(summary, indent=1))
+    _plot(summary, RESULTS / "curve.png")
+
+
+def _plot(summary: dict, path: Path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, run in summary["runs"].items():
+        if run["curve"]:
+            ax.plot(*zip(*run["curve"]), marker="o", label=f"{name} (training episodes)")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("success rate")
+    ax.set_ylim(0, 1)
+    ax.legend()
+    ax.set_title(f"SAC, state mode, {len(summary['objects'])} primitive objects")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,95 @@
+"""Gradient updates/s of our SAC, stable-baselines3's SAC and our MPO at the paper's sizes.
+
+MLP [256, 256, 512], batch 256, a 400-float observation and 8 actions (about the size of the
+frozen-encoder policy input), random data; one torch thread unless --threads. The issue's
+reference: SB3's update ~35 ms on this CPU (one such MLP's forward + backward + Adam ~4 ms).
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3.common.logger import configure
+
+from maniskill_tactile.train.agent import Batch
+from maniskill_tactile.train.mpo import MPOAgent, MPOConfig
+from maniskill_tactile.train.sac import SACAgent, SACConfig
+from maniskill_tactile.train.sb3_sac import SB3SAC
+
+OBS_DIM, ACTION_DIM, BATCH, HIDDEN = 400, 8, 256, [256, 256, 512]
+
+
+class RandomBoxEnv(gym.Env):
+    """Only its spaces matter: SB3 builds its networks and buffer from them."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+
+    def reset(self, seed=None, options=None):
+        return self.observation_space.sample(), {}
+
+    def step(self, action):
+        return self.observation_space.sample(), 0.0, False, False, {}
+
+
+def timed(update, count: int) -> float:
+    """Updates/s over `count` updates after a few warm-up ones."""
+    for _ in range(3):
+        update()
+    start = time.perf_counter()
+    for _ in range(count):
+        update()
+    return count / (time.perf_counter() - start)
+
+
+def ours(agent) -> float:
+    g = torch.Generator().manual_seed(0)
+    batch = Batch(torch.randn(BATCH, OBS_DIM, generator=g), torch.rand(BATCH, ACTION_DIM, generator=g) * 2 - 1,
+                  torch.randn(BATCH, generator=g), torch.randn(BATCH, OBS_DIM, generator=g), torch.full((BATCH,), 0.99))
+    return lambda: agent.update(batch)
+
+
+def sb3() -> callable:
+    model = SB3SAC("MlpPolicy", RandomBoxEnv(), batch_size=BATCH, learning_starts=0, device="cpu", seed=0,
+                   policy_kwargs=dict(net_arch=HIDDEN), buffer_size=10_000)
+    model.set_logger(configure(None, []))
+    rng = np.random.default_rng(0)
+    for _ in range(2 * BATCH):
+        model.replay_buffer.add(rng.normal(size=(1, OBS_DIM)), rng.normal(size=(1, OBS_DIM)),
+                                rng.uniform(-1, 1, (1, ACTION_DIM)), rng.normal(size=1), np.zeros(1), [{}])
+    return lambda: model.train(gradient_steps=1, batch_size=BATCH)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--updates", type=int, default=100, help="timed updates per row")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--quick", action="store_true", help="10 timed updates per row")
+    args = parser.parse_args()
+    count = 10 if args.quick else args.updates
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    rows = {
+        "SAC (ours)": timed(ours(SACAgent(OBS_DIM, ACTION_DIM, SACConfig(hidden=HIDDEN))), count),
+        "SAC (stable-baselines3)": timed(sb3(), count),
+        "MPO (ours, 20 samples)": timed(ours(MPOAgent(OBS_DIM, ACTION_DIM, MPOConfig(hidden=HIDDEN))), count),
+    }
+    print(f"obs {OBS_DIM}, actions {ACTION_DIM}, batch {BATCH}, MLP {HIDDEN}, {args.threads} torch thread(s), "
+          f"{count} timed updates each")
+    print(f"{'agent':<26} {'updates/s':>10} {'ms/update':>10}")
+    for name, rate in rows.items():
+        print(f"{name:<26} {rate:>10.1f} {1000 / rate:>10.1f}")
+    ratio = rows["SAC (ours)"] / rows["SAC (stable-baselines3)"]
+    print(f"ours / SB3 (SAC updates/s): {ratio:.2f}")
+    out = Path(__file__).parent / "results" / "train_update.json"
+    out.parent.mkdir(exist_ok=True)
+    out.write_text(json.dumps(dict(updates_per_s=rows, ours_over_sb3=ratio, threads=args.threads, updates=count), indent=1))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

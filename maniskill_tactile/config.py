@@ -1,0 +1,220 @@
+"""The one configuration of `TactileGrasp-v1`: every option of the task, its default and its check.
+
+The env, `mstactile collect`, `rollout` and the learning stages all take and store an
+`EnvConfig`; a stage that needs another value says so by building its own `EnvConfig(...)`.
+Units are SI (metres, seconds, newtons, radians) unless a docstring says otherwise.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import dataclasses
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Annotated
+
+import tyro
+
+from maniskill_tactile.tactile import TactileRange, TactileSpec
+
+
+_checks_deferred = contextvars.ContextVar("checks_deferred", default=False)
+
+
+@contextlib.contextmanager
+def deferred_checks():
+    """Build configs without checking them (then call `check_all`): tyro turns an error raised
+    while it constructs a config into a boxed message of many lines, where a CLI gives one."""
+    token = _checks_deferred.set(True)
+    try:
+        yield
+    finally:
+        _checks_deferred.reset(token)
+
+
+def check_all(config) -> None:
+    """Run the checks of `config` and of every config nested in it."""
+    if not dataclasses.is_dataclass(config):
+        return
+    for f in dataclasses.fields(config):
+        check_all(getattr(config, f.name))
+    if hasattr(config, "check"):
+        config.check()
+
+
+class Checked:
+    """A frozen config whose `check()` runs on construction (unless deferred)."""
+
+    def __post_init__(self):
+        if not _checks_deferred.get():
+            self.check()
+
+    def check(self):
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class StabilityCheckConfig(Checked):
+    """The check that ends every episode (control steps at 20 Hz): keep the gripper width the
+    policy last commanded, settle, lift the hand, hold, then push the object several times."""
+
+    settle_steps: int = 5
+    """steps at the final pose before lifting"""
+    lift_steps: int = 20
+    """steps of the lift (a smooth cosine profile)"""
+    hold_steps: int = 10
+    """steps holding still at the top (counted in t_inhand / t_total)"""
+    pushes: int = 4
+    """random pushes on the object after the hold"""
+    push_steps: int = 5
+    """steps each push lasts (counted in t_inhand / t_total)"""
+    lift_height: float = 0.10
+    """how far the hand is lifted, metres"""
+    push_force: float = 0.5
+    """push force as a fraction of the object's weight"""
+
+    def check(self):
+        for name in ("settle_steps", "lift_steps", "hold_steps", "pushes", "push_steps"):
+            _check_positive_int(name, getattr(self, name))
+        for name in ("lift_height", "push_force"):
+            _check_non_negative(name, getattr(self, name))
+
+    @property
+    def total_steps(self) -> int:
+        return self.settle_steps + self.lift_steps + self.hold_steps + self.pushes * self.push_steps
+
+    @property
+    def judged_steps(self) -> int:
+        """t_total: the hold and push steps, over which the object must stay in the hand."""
+        return self.hold_steps + self.pushes * self.push_steps
+
+
+@dataclass(frozen=True)
+class EnvConfig(Checked):
+    """Options of the TactileGrasp-v1 task (objects, sensing, perception noise, randomization)."""
+
+    objects: tuple[str, ...] = ("train10",)
+    """split names (train10, train100, heldout, ycb_train10, ...) and/or object ids"""
+    tactile: str = "E"
+    """tactile mode of the observation: E, B, M, V, BK, MK, VK or a '+' combination such as VK+V"""
+    taxel_count: int = 12
+    """K, the size of the taxel subset of the BK/MK/VK modes: 5, 9 or 12"""
+    tactile_pad_range: float = 100.0
+    """newtons: the largest pad force the V and M readings report (the simulated gripper drive's
+    force limit); larger forces read as their direction at this magnitude"""
+    tactile_taxel_range: float = 25.0
+    """newtons: the largest taxel force the VK and MK readings report (a design value)"""
+    frame_stack: int = 5
+    """how many of the latest frames each observation stacks (the paper's memory of 5)"""
+    wrist_camera_size: int = 64
+    """wrist camera resolution (square, pixels)"""
+    outside_camera_size: int = 256
+    """outside view resolution of env.render() (square, pixels)"""
+    episode_steps: int = 100
+    """control steps (20 Hz) before the stability check ends the episode"""
+    visual_noise_offset: float = 0.003
+    """metres: half-width of the uniform per-episode offset of the perceived object position"""
+    visual_noise_ou_std: float = 0.003
+    """metres: stationary std of the Ornstein-Uhlenbeck noise on the perceived object position"""
+    texture_folder: str | None = None
+    """folder of table texture images (e.g. the DTD's images/); default: procedural textures"""
+    randomize_texture: bool = True
+    """a new table texture every episode"""
+    randomize_lighting: bool = True
+    """new ambient level, light directions, tints and intensities every episode"""
+    robot_init_qpos_noise: float = 0.02
+    """radians: std of the initial arm joints around the rest pose"""
+    stability_check: StabilityCheckConfig = field(default_factory=StabilityCheckConfig)
+    """the episode-end stability check"""
+
+    def check(self):
+        from maniskill_tactile.objects import resolve_object
+        from maniskill_tactile.objects.splits import expand_objects, split_names
+        from maniskill_tactile.randomization import texture_images
+
+        if isinstance(self.objects, str):
+            object.__setattr__(self, "objects", (self.objects,))
+        object.__setattr__(self, "objects", tuple(str(o) for o in self.objects))
+        if self.texture_folder is not None:
+            object.__setattr__(self, "texture_folder", str(self.texture_folder))
+        self.tactile_spec  # noqa: B018  (parses the mode and K: a bad one raises here)
+        for name in ("frame_stack", "wrist_camera_size", "outside_camera_size", "episode_steps"):
+            _check_positive_int(name, getattr(self, name))
+        for name in ("visual_noise_offset", "visual_noise_ou_std", "robot_init_qpos_noise"):
+            _check_non_negative(name, getattr(self, name))
+        ids = expand_objects(self.objects)
+        if not ids:
+            raise ValueError("objects=() is not allowed; give at least one object id or split name")
+        for object_id in ids:
+            try:
+                resolve_object(object_id)
+            except ValueError:
+                if ":" in object_id or "." in object_id or "/" in object_id:
+                    raise
+                raise ValueError(f"unknown split or object {object_id!r}; splits: {', '.join(split_names())}") from None
+        object.__setattr__(self, "_object_ids", tuple(ids))
+        if self.texture_folder is not None:
+            texture_images(self.texture_folder)
+
+    @property
+    def tactile_range(self) -> TactileRange:
+        return TactileRange(self.tactile_pad_range, self.tactile_taxel_range)
+
+    def tactile_mode(self, mode: str) -> TactileSpec:
+        """A tactile mode with this config's K and sensor range."""
+        return TactileSpec.parse(mode, self.taxel_count, self.tactile_range)
+
+    @cached_property
+    def tactile_spec(self) -> TactileSpec:
+        """The observation's tactile mode."""
+        return self.tactile_mode(self.tactile)
+
+    @property
+    def object_ids(self) -> tuple[str, ...]:
+        """The objects, split names expanded (the env's object index counts in this order)."""
+        return self._object_ids
+
+    def replace(self, **changes) -> EnvConfig:
+        """A copy with some options changed (checked again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        """JSON-ready record of every option (what a dataset, checkpoint or run stores)."""
+        return dataclasses.asdict(self) | {"objects": list(self.objects)}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> EnvConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown env option {unknown[0]!r}; allowed: {', '.join(sorted(known))}")
+        if isinstance(data.get("stability_check"), dict):
+            data = data | {"stability_check": StabilityCheckConfig(**data["stability_check"])}
+        return cls(**data)
+
+
+ENV_OPTIONS = frozenset(f.name for f in dataclasses.fields(EnvConfig))
+# the options a trained policy's input depends on: an env must have its training's to run it
+POLICY_INPUT_OPTIONS = ("tactile", "taxel_count", "frame_stack", "episode_steps")
+# A stage's `env` field: its options appear on the command line without an `env.` prefix.
+EnvOptions = Annotated[EnvConfig, tyro.conf.OmitArgPrefixes]
+
+
+def check_policy_input(trained: dict, env: EnvConfig, where: str):
+    """Refuse an env whose options change a trained policy's input (`trained`: its training
+    EnvConfig as a dict), naming both values."""
+    for name in POLICY_INPUT_OPTIONS:
+        if trained[name] != getattr(env, name):
+            raise ValueError(f"{where} was trained with {name}={trained[name]!r}; "
+                             f"this env has {name}={getattr(env, name)!r}")
+
+
+def _check_positive_int(name: str, value):
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name}={value!r} is not allowed; it must be a positive integer")
+
+
+def _check_non_negative(name: str, value):
+    if not (isinstance(value, (int, float)) and value >= 0):
+        raise ValueError(f"{name}={value!r} is not allowed; it must be >= 0")

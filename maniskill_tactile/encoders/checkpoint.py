@@ -1,0 +1,104 @@
+"""The checkpoint folder of a pretraining run and the frozen encoder loaded from it.
+
+    encoder.pt        {"spec": architecture / image_size / embedding_dim, "state_dict": weights
+                       with the input normalization}: all `load_encoder` needs
+    train_state.pt    step, encoder + objective heads + optimizer + RNG states (resume)
+    config.json       the full PretrainConfig
+    datasets.json     fingerprints of the training and held-out datasets
+    metrics.json      validation losses per objective and the probe table
+    report.md, reconstructions.png, tensorboard/
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from maniskill_tactile.encoders.networks import ImageEncoder
+
+ENCODER_FILE, TRAIN_STATE_FILE = "encoder.pt", "train_state.pt"
+
+
+def _atomic_save(obj, path: Path):
+    """torch.save through a temporary file, so a kill never leaves half a checkpoint."""
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def save_encoder(encoder: ImageEncoder, folder: Path):
+    state = {k: v.detach().cpu() for k, v in encoder.state_dict().items()}
+    _atomic_save(dict(spec=encoder.spec, state_dict=state), folder / ENCODER_FILE)
+
+
+def save_train_state(folder: Path, **state):
+    _atomic_save(state, folder / TRAIN_STATE_FILE)
+
+
+def load_train_state(folder: Path) -> dict:
+    return torch.load(folder / TRAIN_STATE_FILE, map_location="cpu", weights_only=False)
+
+
+def write_json(path: Path, data: dict):
+    path.write_text(json.dumps(data, indent=1, default=_jsonable) + "\n")
+
+
+def _jsonable(value):
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON serializable")
+
+
+class FrozenEncoder(nn.Module):
+    """A pretrained image encoder that cannot be trained: eval mode for good, no parameter
+    requires grad. `embed` takes uint8 images (N, S, S, 3), numpy or torch on any device, as
+    ManiSkill gives them, and returns (N, D) float32 on the encoder's device."""
+
+    def __init__(self, encoder: ImageEncoder):
+        super().__init__()
+        self.encoder = encoder.requires_grad_(False)
+        self.image_size: int = encoder.spec["image_size"]
+        self.embedding_dim: int = encoder.spec["embedding_dim"]
+        super().train(False)
+
+    def train(self, mode: bool = True) -> FrozenEncoder:
+        """Stays in eval mode whatever `mode` says (a policy's `.train()` must not switch
+        LayerNorm/BatchNorm statistics of the frozen encoder)."""
+        return super().train(False)
+
+    @torch.no_grad()  # not inference_mode: its tensors could not enter a policy's autograd graph
+    def embed(self, images) -> torch.Tensor:
+        images = torch.as_tensor(images)
+        if images.ndim != 4 or images.shape[-1] != 3:
+            raise ValueError(f"images of shape {tuple(images.shape)} are not allowed; expected (N, H, W, 3) uint8")
+        if tuple(images.shape[1:3]) != (self.image_size, self.image_size):
+            raise ValueError(f"images of {images.shape[1]}x{images.shape[2]} px given to an encoder trained on "
+                             f"{self.image_size}x{self.image_size} px")
+        device = self.encoder.normalize.mean.device
+        x = images.to(device, non_blocking=True).permute(0, 3, 1, 2).float()
+        return self.encoder(x)
+
+    def forward(self, images) -> torch.Tensor:
+        return self.embed(images)
+
+
+def is_checkpoint(folder: Path) -> bool:
+    return (Path(folder) / ENCODER_FILE).is_file()
+
+
+def load_encoder(path: str | Path, device: str | torch.device = "cpu") -> FrozenEncoder:
+    """The frozen encoder of a checkpoint folder written by `mstactile pretrain`."""
+    folder = Path(path)
+    if not is_checkpoint(folder):
+        raise ValueError(f"{str(folder)!r} is not an encoder checkpoint (no {ENCODER_FILE} in it)")
+    saved = torch.load(folder / ENCODER_FILE, map_location="cpu", weights_only=True)
+    encoder = ImageEncoder(**saved["spec"])
+    encoder.load_state_dict(saved["state_dict"])
+    return FrozenEncoder(encoder.to(device))

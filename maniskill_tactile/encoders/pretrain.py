@@ -1,0 +1,329 @@
+"""`mstactile pretrain`: learn a wrist-image encoder from collected datasets, then freeze it.
+
+One file for the whole run, CleanRL style: config, data, the training loop, the final report.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from maniskill_tactile.encoders import checkpoint as ckpt
+from maniskill_tactile.encoders.augment import Augmentation
+from maniskill_tactile.encoders.data import Frames, load_frames
+from maniskill_tactile.encoders.networks import ARCHITECTURES, IMAGENET_MEAN, IMAGENET_STD, ImageEncoder
+from maniskill_tactile.encoders.objectives import OBJECTIVES, build_objectives
+from maniskill_tactile.encoders.report import probe_table, write_images, write_report
+
+VALIDATION_FRAMES = 4096
+"""validation losses are computed on at most this many validation frames (the first ones)"""
+
+
+@dataclass
+class PretrainConfig:
+    """Pretrain a wrist-camera image encoder on datasets written by `mstactile collect`; write a
+    checkpoint folder (weights, config, metrics, probe report) that `load_encoder` freezes."""
+
+    data: tuple[Path, ...] = ()
+    """training datasets (one wrist size), split into training and validation episodes"""
+    heldout_data: tuple[Path, ...] = ()
+    """datasets of held-out objects: probed, never trained on"""
+    out: Path = Path("encoders/checkpoints/default")
+    """checkpoint folder"""
+    preset: Path | None = None
+    """JSON file of options (encoders/presets/); options given on the command line win"""
+    architecture: str = "conv"
+    """conv (SAC-AE / DrQ style, 64 or 128 px) or resnet18"""
+    embedding_dim: int = 64
+    """size of the embedding"""
+    resnet_weights: Path | None = None
+    """resnet18: a local torchvision ResNet-18 state-dict file to start from (default: random init)"""
+    reconstruction_weight: float = 0.0
+    """weight of the autoencoder objective (0 = off)"""
+    state_weight: float = 1.0
+    """weight of the privileged-state objective: object position + orientation in the TCP frame (0 = off)"""
+    contrastive_weight: float = 0.0
+    """weight of the ATC/CURL contrastive objective over augmented views and nearby steps (0 = off)"""
+    contact_weight: float = 1.0
+    """weight of the per-finger tactile contact prediction (0 = off)"""
+    contrastive_offset: int = 3
+    """contrastive positives are 1..this many steps later in the same episode"""
+    shift: bool = True
+    """random-shift augmentation (DrQ: pad 1/16 of the size, random crop)"""
+    jitter: bool = True
+    """colour-jitter augmentation (brightness, contrast, saturation +- 20%)"""
+    steps: int = 3000
+    """gradient steps"""
+    batch_size: int = 128
+    """frames per gradient step"""
+    learning_rate: float = 1e-3
+    """Adam learning rate of the encoder and the heads"""
+    validation_fraction: float = 0.1
+    """fraction of the training datasets' episodes kept for validation"""
+    eval_every: int = 500
+    """steps between validation losses (TensorBoard)"""
+    save_every: int = 500
+    """steps between checkpoints (resume starts from the last)"""
+    seed: int = 0
+    """seeds the split, the weights, the batches and the augmentations"""
+    device: str = "auto"
+    """cpu, cuda, cuda:N, or auto (cuda when available)"""
+    resume: bool = False
+    """continue the run in OUT from its last checkpoint to --steps"""
+    overwrite: bool = False
+    """delete OUT first"""
+
+    def objective_weights(self) -> dict[str, float]:
+        return {name: getattr(self, f"{name}_weight") for name in OBJECTIVES}
+
+
+def apply_preset(cfg: PretrainConfig) -> PretrainConfig:
+    """Preset values replace the options still at their defaults."""
+    if cfg.preset is None:
+        return cfg
+    if not cfg.preset.is_file():
+        raise ValueError(f"--preset={str(cfg.preset)!r} is not a file")
+    fields = {f.name: f for f in dataclasses.fields(PretrainConfig)}
+    changes = {}
+    for key, value in json.loads(cfg.preset.read_text()).items():
+        if key not in fields or key == "preset":
+            raise ValueError(f"preset {str(cfg.preset)!r} has option {key!r}; allowed: {', '.join(fields)}")
+        default = fields[key].default
+        if getattr(cfg, key) == default:
+            kind = type(default) if default is not None else Path
+            changes[key] = tuple(Path(v) for v in value) if isinstance(default, tuple) else \
+                (kind(value) if value is not None else None)
+    return dataclasses.replace(cfg, **changes)
+
+
+def validate(cfg: PretrainConfig):
+    if cfg.architecture not in ARCHITECTURES:
+        raise ValueError(f"--architecture={cfg.architecture!r} is not allowed; allowed: {', '.join(ARCHITECTURES)}")
+    for name in ("embedding_dim", "steps", "batch_size", "eval_every", "save_every", "contrastive_offset"):
+        if getattr(cfg, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')}={getattr(cfg, name)} is not allowed; it must be >= 1")
+    weights = cfg.objective_weights()
+    for name, weight in weights.items():
+        if weight < 0:
+            raise ValueError(f"--{name}-weight={weight} is not allowed; it must be >= 0")
+    if not any(weights.values()):
+        raise ValueError("every objective weight is 0; give at least one of "
+                         + ", ".join(f"--{n}-weight" for n in OBJECTIVES) + " > 0")
+    if not 0 <= cfg.validation_fraction < 1:
+        raise ValueError(f"--validation-fraction={cfg.validation_fraction} is not allowed; it must be in [0, 1)")
+    if cfg.learning_rate <= 0:
+        raise ValueError(f"--learning-rate={cfg.learning_rate} is not allowed; it must be > 0")
+    if cfg.resnet_weights is not None and (cfg.architecture != "resnet18" or not cfg.resnet_weights.is_file()):
+        raise ValueError(f"--resnet-weights={str(cfg.resnet_weights)!r} needs --architecture resnet18 and an existing file")
+    if cfg.resume and cfg.overwrite:
+        raise ValueError("--resume and --overwrite exclude each other")
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise ValueError(f"--device={name!r} is not allowed; use cpu, cuda, cuda:N or auto") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"--device={name!r}: no CUDA device is available here")
+    return device
+
+
+def prepare_out(cfg: PretrainConfig):
+    out = cfg.out
+    if cfg.resume:
+        if not (out / ckpt.TRAIN_STATE_FILE).is_file():
+            raise ValueError(f"--resume: {str(out)!r} holds no training state ({ckpt.TRAIN_STATE_FILE})")
+        saved = json.loads((out / "config.json").read_text())
+        for key in ("data", "architecture", "embedding_dim", "seed", *(f"{n}_weight" for n in OBJECTIVES)):
+            if saved[key] != json.loads(json.dumps(getattr(cfg, key), default=str)):
+                raise ValueError(f"--resume: option {key!r} differs from the run in {str(out)!r} ({saved[key]!r})")
+        return
+    if out.exists() and any(out.iterdir()):
+        if not cfg.overwrite:
+            raise ValueError(f"--out={str(out)!r} exists and is not empty; use --resume or --overwrite")
+        if not (out / "config.json").is_file():  # never delete a folder we did not write
+            raise ValueError(f"--overwrite: {str(out)!r} is not an encoder checkpoint; refusing to delete it")
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+
+
+# ---------------------------------------------------------------- batches
+def to_float_images(images: torch.Tensor, device: torch.device) -> torch.Tensor:
+    """uint8 (N, S, S, 3) -> float (N, 3, S, S) in 0..255 on `device`."""
+    return images.to(device, non_blocking=True).permute(0, 3, 1, 2).float()
+
+
+def make_batch(frames: Frames, index: np.ndarray, positives: np.ndarray | None, augment, generator,
+               device: torch.device) -> dict:
+    """What the objectives read: augmented images (and augmented positives), targets."""
+    def view(i):
+        images = to_float_images(frames.images[torch.as_tensor(i)], device)
+        return augment(images, generator) if augment else images
+
+    batch = dict(images=view(index),
+                 position=torch.as_tensor(frames.object_position[index], device=device),
+                 rotation=torch.as_tensor(frames.object_rotation[index], device=device),
+                 contact=torch.as_tensor(frames.contact[index], device=device),
+                 in_range=torch.as_tensor(frames.in_range[index], dtype=torch.float32, device=device))
+    if positives is not None:
+        batch["positives"] = view(positives)
+    return batch
+
+
+def make_optimizer(encoder, objectives, learning_rate: float) -> torch.optim.Optimizer:
+    """Adam over the encoder and the objectives' heads (the momentum encoder is not trained)."""
+    parameters = [p for module in (encoder, objectives) for p in module.parameters() if p.requires_grad]
+    return torch.optim.Adam(parameters, lr=learning_rate)
+
+
+def train_step(encoder, objectives, weights: dict[str, float], optimizer, batch: dict) -> tuple[torch.Tensor, dict]:
+    """One gradient step on the weighted sum of the objectives; (total loss, loss per objective)."""
+    z = encoder(batch["images"])
+    losses = {name: objective(z, batch) for name, objective in objectives.items()}
+    loss = sum(weights[name] * value for name, value in losses.items())
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    if "contrastive" in objectives:
+        objectives["contrastive"].update_target(encoder)
+    return loss, losses
+
+
+@torch.no_grad()
+def validation_losses(encoder, objectives, frames: Frames, cfg: PretrainConfig, device) -> dict[str, float]:
+    """Mean loss per objective over the first VALIDATION_FRAMES frames, no augmentation."""
+    encoder.eval()
+    objectives.eval()
+    n = min(len(frames), VALIDATION_FRAMES)
+    index = np.arange(n)
+    positives = frames.nearby(index, cfg.contrastive_offset, np.random.default_rng(0))
+    totals = {name: 0.0 for name in objectives}
+    for start in range(0, n, cfg.batch_size):
+        part = slice(start, start + cfg.batch_size)
+        batch = make_batch(frames, index[part], positives[part], None, None, device)
+        z = encoder(batch["images"])
+        for name, objective in objectives.items():
+            totals[name] += objective(z, batch).item() * len(z)
+    encoder.train()
+    objectives.train()
+    return {name: total / n for name, total in totals.items()}
+
+
+def image_statistics(frames: Frames) -> tuple[list[float], list[float]]:
+    """Per-channel mean and std of (up to 2000 evenly spread) training images, 0..1."""
+    sample = frames.images[torch.as_tensor(np.linspace(0, len(frames) - 1, min(len(frames), 2000)).astype(int))]
+    pixels = sample.reshape(-1, 3).float() / 255
+    return pixels.mean(0).tolist(), pixels.std(0).clamp_min(1e-3).tolist()
+
+
+def state_standardization(frames: Frames) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mean and scale of the state targets: position per axis (scale >= 1 cm); the rotation
+    entries are left as they are (already in [-1, 1], and some are near constant: upright objects)."""
+    position = torch.as_tensor(frames.object_position[frames.in_range])
+    mean = torch.cat([position.mean(0), torch.zeros(6)])
+    scale = torch.cat([position.std(0).clamp_min(0.01), torch.ones(6)])
+    return mean, scale
+
+
+# ---------------------------------------------------------------- the run
+def run_pretrain(cfg: PretrainConfig) -> int:
+    cfg = apply_preset(cfg)
+    validate(cfg)
+    device = resolve_device(cfg.device)
+    frames, train_prints = load_frames(list(cfg.data))
+    heldout, heldout_prints = load_frames(list(cfg.heldout_data)) if cfg.heldout_data else (None, [])
+    if heldout is not None and heldout.image_size != frames.image_size:
+        raise ValueError(f"--heldout-data wrist images are {heldout.image_size} px, --data's {frames.image_size} px")
+    train, val = frames.split_by_episode(cfg.validation_fraction, cfg.seed)
+    prepare_out(cfg)
+    out = cfg.out
+
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    generator = torch.Generator(device).manual_seed(cfg.seed)
+    if cfg.resnet_weights is not None:
+        mean, std = IMAGENET_MEAN, IMAGENET_STD  # the statistics the weights were trained with
+    else:
+        mean, std = image_statistics(train)
+    encoder = ImageEncoder(cfg.architecture, frames.image_size, cfg.embedding_dim, mean, std,
+                           cfg.resnet_weights).to(device)
+    state_mean, state_scale = state_standardization(train)
+    objectives = build_objectives(cfg.objective_weights(), encoder, state_mean, state_scale).to(device)
+    optimizer = make_optimizer(encoder, objectives, cfg.learning_rate)
+    augment = Augmentation(shift=cfg.shift, jitter=cfg.jitter) if cfg.shift or cfg.jitter else None
+
+    step = 0
+    if cfg.resume:
+        state = ckpt.load_train_state(out)
+        encoder.load_state_dict(state["encoder"])
+        objectives.load_state_dict(state["objectives"])
+        optimizer.load_state_dict(state["optimizer"])
+        rng.bit_generator.state = state["numpy_rng"]
+        generator.set_state(state["torch_generator"])
+        torch.set_rng_state(state["torch_rng"])
+        step = state["step"]
+    ckpt.write_json(out / "config.json", dataclasses.asdict(cfg))
+    ckpt.write_json(out / "datasets.json", dict(train=train_prints, heldout=heldout_prints))
+
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(str(out / "tensorboard"), purge_step=step)
+    weights = cfg.objective_weights()
+    contrastive = "contrastive" in objectives
+    print(f"pretraining a {cfg.architecture} encoder ({frames.image_size} px -> {cfg.embedding_dim}) on "
+          f"{len(train)} frames ({len(np.unique(train.episode))} episodes), validating on {len(val)}; "
+          f"objectives: {', '.join(f'{n} x{weights[n]:g}' for n in objectives)}; device {device}")
+    started, start_step = time.perf_counter(), step
+    with tqdm(total=cfg.steps, initial=step, unit="step") as bar:
+        while step < cfg.steps:
+            index = rng.integers(0, len(train), cfg.batch_size)
+            positives = train.nearby(index, cfg.contrastive_offset, rng) if contrastive else None
+            batch = make_batch(train, index, positives, augment, generator, device)
+            loss, losses = train_step(encoder, objectives, weights, optimizer, batch)
+            step += 1
+            images_per_s = (step - start_step) * cfg.batch_size / (time.perf_counter() - started)
+            bar.update()
+            bar.set_postfix_str(f"{images_per_s:.0f} images/s, loss {loss.item():.4f}")
+            if step % 10 == 0:
+                writer.add_scalar("train/loss", loss.item(), step)
+                writer.add_scalar("train/images_per_s", images_per_s, step)
+                for name, value in losses.items():
+                    writer.add_scalar(f"train/{name}", value.item(), step)
+            if step % cfg.eval_every == 0 and len(val):
+                for name, value in validation_losses(encoder, objectives, val, cfg, device).items():
+                    writer.add_scalar(f"validation/{name}", value, step)
+            if step % cfg.save_every == 0 or step == cfg.steps:
+                ckpt.save_encoder(encoder, out)
+                ckpt.save_train_state(out, step=step, encoder=encoder.state_dict(), objectives=objectives.state_dict(),
+                                      optimizer=optimizer.state_dict(), numpy_rng=rng.bit_generator.state,
+                                      torch_generator=generator.get_state(), torch_rng=torch.get_rng_state())
+    ckpt.save_encoder(encoder, out)  # also when resuming a finished run
+
+    val_losses = validation_losses(encoder, objectives, val, cfg, device) if len(val) else {}
+    torch.manual_seed(cfg.seed + 1)  # the baseline's weights do not depend on how the run went (resumed or not)
+    random_encoder = ImageEncoder(cfg.architecture, frames.image_size, cfg.embedding_dim, mean, std).to(device)
+    probes = probe_table(encoder, random_encoder, train, dict(validation=val, heldout=heldout), device)
+    metrics = dict(step=step, validation_losses=val_losses, probes=probes,
+                   train_frames=len(train), validation_frames=len(val),
+                   heldout_frames=len(heldout) if heldout is not None else 0,
+                   out_of_range_frames=int(sum((~f.in_range).sum() for f in (train, val, heldout) if f is not None)))
+    ckpt.write_json(out / "metrics.json", metrics)
+    reconstruction = objectives["reconstruction"] if "reconstruction" in objectives else None
+    write_images(encoder, reconstruction, val if len(val) else train, out / "reconstructions.png", device)
+    write_report(out / "report.md", cfg, metrics, train_prints, heldout_prints)
+    writer.close()
+    print((out / "report.md").read_text())
+    print(f"wrote {out.resolve()}")
+    return 0
+

@@ -1,0 +1,197 @@
+"""`mstactile evaluate`: a policy's grasp success on object sets, with confidence intervals.
+
+OUT holds the evaluation's options (evaluation.json), one line per finished episode
+(episodes.jsonl: a killed evaluation, rerun with the same options, runs only the episodes still
+missing), and the report: results.json, results.md, plots and videos/ (report.py, video.py).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from maniskill_tactile.config import EnvConfig, EnvOptions
+from maniskill_tactile.evaluation.plan import (EpisodeJob, ObjectSet, check_held_out, check_seeds, episode_jobs,
+                                               object_sets, set_role)
+from maniskill_tactile.evaluation.report import PLOTS, build_results, write_report
+from maniskill_tactile.evaluation.workers import run_jobs
+from maniskill_tactile.policies import CHECKPOINT_FILE, policy_env_config, policy_loader, policy_train_objects
+
+PROTOCOLS_DIR = Path(__file__).resolve().parents[2] / "eval" / "protocols"
+PROTOCOL_FIELDS = ("sets", "episodes_per_object", "seeds")
+RECORD_FILE, JOURNAL_FILE, VIDEO_DIR = "evaluation.json", "episodes.jsonl", "videos"
+
+
+@dataclass
+class EvaluateConfig:
+    """Evaluate a policy's grasp success (the stability check's) on object sets: success with 95%
+    intervals, grasp reward and reward terms, per set and per object; report files, plots, videos."""
+
+    policy: str = "scripted"
+    """scripted, scripted:NOISE (grasp-position error std, metres), random, checkpoint:DIR (a policy of
+    `mstactile train`) or lerobot:DIR (a LeRobot policy checkpoint)"""
+    sets: tuple[str, ...] = ("train10", "heldout")
+    """object sets: split names (each one set), 'seen' (a checkpoint's training objects), object ids (one set, 'objects')"""
+    episodes_per_object: int = 5
+    """episodes per object of a set, per seed"""
+    seeds: tuple[int, ...] = (0,)
+    """evaluation seeds (0-999): with several, intervals are a bootstrap over seeds, else Wilson's"""
+    workers: int = 1
+    """worker processes, one env each (one per core is the fastest)"""
+    videos: int = 4
+    """episodes rendered as videos (wrist view + tactile reading), one object of each set after the other"""
+    protocol: str | None = None
+    """a preset of eval/protocols/ (its name or a .json path) giving sets, episodes_per_object and seeds"""
+    out: Path | None = None
+    """output folder (default: eval/results/<policy name>); an unfinished evaluation in it is continued"""
+    overwrite: bool = False
+    """delete the evaluation in OUT first (needed when its options differ)"""
+    env: EnvOptions = field(default_factory=EnvConfig)
+    """the task's options, for scripted and random policies (a checkpoint brings its training's)"""
+
+
+@dataclass
+class Evaluation:
+    """A checked EvaluateConfig, resolved into what runs."""
+
+    cfg: EvaluateConfig
+    sets: list[tuple[ObjectSet, str | None]]  # with their role against a checkpoint's training objects
+    env: EnvConfig
+    jobs: list[EpisodeJob]
+    out: Path
+
+    def record(self) -> dict:
+        """What defines the episodes' results (a continued evaluation must match it)."""
+        return dict(policy=self.cfg.policy, sets={s.name: list(s.objects) for s, _ in self.sets},
+                    seeds=list(self.cfg.seeds), env=self.env.to_dict())
+
+
+def policy_name(spec: str) -> str:
+    prefix, _, argument = spec.partition(":")
+    return Path(argument).resolve().name if prefix == "checkpoint" else spec.replace(":", "-")
+
+
+def apply_protocol(cfg: EvaluateConfig) -> EvaluateConfig:
+    if cfg.protocol is None:
+        return cfg
+    path = Path(cfg.protocol) if cfg.protocol.endswith(".json") else PROTOCOLS_DIR / f"{cfg.protocol}.json"
+    if not path.is_file():
+        names = ", ".join(sorted(p.stem for p in PROTOCOLS_DIR.glob("*.json")))
+        raise ValueError(f"unknown protocol {cfg.protocol!r}; protocols: {names} (or a .json file)")
+    preset = {k: v for k, v in json.loads(path.read_text()).items() if k != "description"}
+    defaults = EvaluateConfig()
+    for key in preset:
+        if key not in PROTOCOL_FIELDS:
+            raise ValueError(f"protocol {str(path)!r}: key {key!r} is not allowed; allowed: {', '.join(PROTOCOL_FIELDS)}")
+        if getattr(cfg, key) != getattr(defaults, key):
+            raise ValueError(f"--{key.replace('_', '-')} is not allowed with --protocol {cfg.protocol}, which sets it")
+    return dataclasses.replace(cfg, **{k: tuple(v) if isinstance(v, list) else v for k, v in preset.items()})
+
+
+def _env_config(cfg: EvaluateConfig, objects: list[str]) -> EnvConfig:
+    default = EnvConfig()
+    if cfg.env.objects != default.objects:
+        raise ValueError(f"--objects={list(cfg.env.objects)} is not allowed for evaluate; name the objects with --sets")
+    trained = policy_env_config(cfg.policy)
+    if trained is None:
+        return cfg.env.replace(objects=tuple(objects))
+    given, defaults = cfg.env.to_dict(), default.to_dict()
+    changed = [k for k in given if given[k] != defaults[k]]
+    if changed:
+        raise ValueError(f"--{changed[0].replace('_', '-')} is not allowed with a checkpoint policy; its env options "
+                         f"are its training's ({CHECKPOINT_FILE})")
+    return trained.replace(objects=tuple(objects))
+
+
+def _check_out(out: Path, record: dict, overwrite: bool) -> None:
+    record_path = out / RECORD_FILE
+    if not out.exists() or (out.is_dir() and not any(out.iterdir())):
+        return
+    if not record_path.is_file():
+        raise ValueError(f"output folder {str(out)!r} exists and holds no evaluation; give another --out")
+    if not overwrite and json.loads(record_path.read_text()) != record:
+        previous = json.loads(record_path.read_text())
+        key = next(k for k in record if previous.get(k) != record[k])
+        raise ValueError(f"output folder {str(out)!r} holds an evaluation with another {key!r}; "
+                         "pass --overwrite to replace it or give another --out")
+
+
+def prepare(cfg: EvaluateConfig) -> Evaluation:
+    """Check every option (the held-out refusal before any policy is loaded); writes nothing."""
+    for name in ("episodes_per_object", "workers"):
+        if getattr(cfg, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')}={getattr(cfg, name)} is not allowed; it must be >= 1")
+    if cfg.videos < 0:
+        raise ValueError(f"--videos={cfg.videos} is not allowed; it must be >= 0")
+    cfg = apply_protocol(cfg)
+    train_objects = policy_train_objects(cfg.policy)
+    sets = object_sets(tuple(cfg.sets), train_objects)
+    check_held_out(sets, train_objects)
+    check_seeds(tuple(cfg.seeds), cfg.episodes_per_object, sets)
+    env = _env_config(cfg, list(dict.fromkeys(o for s in sets for o in s.objects)))
+    policy_loader(cfg.policy)
+    out = cfg.out if cfg.out is not None else Path("eval/results") / policy_name(cfg.policy)
+    evaluation = Evaluation(cfg, [(s, set_role(s, train_objects)) for s in sets], env,
+                            episode_jobs(sets, tuple(cfg.seeds), cfg.episodes_per_object, cfg.videos), out)
+    _check_out(out, evaluation.record(), cfg.overwrite)
+    return evaluation
+
+
+def read_journal(path: Path) -> dict[tuple, dict]:
+    """Finished episodes by key (set, seed, index); a line cut short by a kill is dropped."""
+    if not path.is_file():
+        return {}
+    data = path.read_bytes()
+    complete = data[:data.rfind(b"\n") + 1]
+    if len(complete) < len(data):
+        path.write_bytes(complete)
+    records = [json.loads(line) for line in complete.decode().splitlines()]
+    return {(r["set"], r["eval_seed"], r["index"]): r for r in records}
+
+
+def run_evaluate(cfg: EvaluateConfig) -> int:
+    evaluation = prepare(cfg)
+    cfg, out = evaluation.cfg, evaluation.out
+    if cfg.overwrite and out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / RECORD_FILE).write_text(json.dumps(evaluation.record(), indent=1) + "\n")
+    journal = out / JOURNAL_FILE
+    done = read_journal(journal)
+    todo = [job for job in evaluation.jobs if job.key not in done]
+    print(f"evaluating {cfg.policy} on {', '.join(s.name for s, _ in evaluation.sets)}: {len(todo)} of "
+          f"{len(evaluation.jobs)} episodes to run ({len(evaluation.jobs) - len(todo)} already done), "
+          f"{cfg.workers} worker(s), into {out.resolve()}")
+    start = time.perf_counter()
+    try:
+        with open(journal, "a") as lines:
+            for finished, result in enumerate(run_jobs(cfg.policy, evaluation.env, todo, cfg.workers,
+                                                       out / VIDEO_DIR), 1):
+                lines.write(json.dumps(result) + "\n")
+                lines.flush()
+                done[(result["set"], result["eval_seed"], result["index"])] = result
+                if finished % 10 == 0 or finished == len(todo):
+                    print(f"  {finished}/{len(todo)} episodes ({time.perf_counter() - start:.0f} s)", flush=True)
+    except (RuntimeError, KeyboardInterrupt) as exc:
+        reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"error: {exc}"
+        print(f"mstactile: {reason}; {len(done)} finished episodes kept in {journal}; rerun the same command "
+              "to continue", file=sys.stderr)
+        return 130 if isinstance(exc, KeyboardInterrupt) else 1
+    header = dict(policy=cfg.policy, policy_name=policy_name(cfg.policy), env=evaluation.env.to_dict(),
+                  seeds=list(cfg.seeds), episodes_per_object=cfg.episodes_per_object)
+    results = build_results(header, evaluation.sets, [done[job.key] for job in evaluation.jobs])
+    write_report(out, results)
+    for s in results["sets"]:
+        success = s["success"]
+        role = f" ({s['role']})" if s["role"] else ""
+        print(f"{s['name']}{role}: success {success['rate']:.0%} "
+              f"[{success['low']:.0%}, {success['high']:.0%}] over {s['episodes']} episodes, "
+              f"grasp reward {s['grasp_reward']:.0f}")
+    print(f"wrote results.json, results.md, {len(PLOTS)} plots and {len(results['videos'])} video(s) to "
+          f"{out.resolve()} ({time.perf_counter() - start:.0f} s)")
+    return 0

@@ -1,0 +1,92 @@
+"""`mstactile experiment4`: the whole of Experiment 4 in one run folder, step by step.
+
+    data/train, data/heldout   collect: the pretraining data (weak scripted policy), held-out probe data
+    encoder/                   pretrain: the frozen wrist-image encoder
+    train/<run>, eval/<run>    each run of the grid (tactile x object set x seed): train, then evaluate
+    report/                    the table E/V x 10/100 x seen/held-out, plots, the verdict
+    steps.jsonl                one line per step of every invocation: skipped, started, resumed, restarted
+
+Rerun the same command after a kill: finished steps are skipped, interrupted ones continue.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from maniskill_tactile.pipeline import report
+from maniskill_tactile.pipeline.dispatch import check_dispatch, dispatch
+from maniskill_tactile.pipeline.plan import build_plan, find_preset, load_preset
+from maniskill_tactile.pipeline.steps import RESULTS, collect_step, pretrain_step, trained_steps
+
+STEPS_LOG = "steps.jsonl"
+
+
+@dataclass
+class Experiment4Config:
+    """Experiment 4 of Zhang et al. from one command: collect the pretraining data, pretrain the
+    wrist-image encoder, train tactile E and V policies on 10 and 100 objects (several seeds),
+    evaluate each on its seen and on held-out objects, write one report. Resumable."""
+
+    preset: str = "tiny"
+    """tiny (minutes on a CPU), small (an hour), paper (the paper's scale: GPU or cluster), or a .json path"""
+    out: Path | None = None
+    """run folder (default: runs/experiment4/<preset name>)"""
+    dispatch: str = "ray"
+    """how the independent train + evaluate runs are executed: ray, processes (worker processes), inline"""
+    ray_address: str | None = None
+    """with --dispatch ray: a running cluster's address (its nodes must share the run folder); default: a local instance"""
+    workers: int = 1
+    """train + evaluate runs at once (each keeps the preset's num_envs cores busy)"""
+    device: str = "auto"
+    """cpu, cuda, cuda:N or auto (cuda when available) for pretraining and the learners"""
+
+
+def run_experiment4(cfg: Experiment4Config) -> int:
+    check_dispatch(cfg.dispatch, cfg.workers)
+    path = find_preset(cfg.preset)
+    out = (cfg.out or Path("runs/experiment4") / path.stem).resolve()
+    plan = build_plan(load_preset(path), out, cfg.device, progress=cfg.dispatch == "inline")
+    out.mkdir(parents=True, exist_ok=True)
+    started, timings = time.perf_counter(), []
+    print(f"experiment4: preset {path}, run folder {out}; {len(plan.runs)} train + evaluate runs, "
+          f"dispatch {cfg.dispatch} ({cfg.workers} at once)", flush=True)
+
+    def log(record: dict):
+        timings.append(record)
+        with open(out / STEPS_LOG, "a") as lines:
+            lines.write(json.dumps(dict(record, time=time.strftime("%Y-%m-%dT%H:%M:%S"))) + "\n")
+        print(f"experiment4: {record['step']}: {record['action']} ({record['seconds']:.0f} s)", flush=True)
+
+    try:
+        for name, collect in plan.collections.items():
+            log(collect_step(collect, f"data/{name}"))
+        log(pretrain_step(plan.pretrain, "encoder"))
+    except RuntimeError as exc:
+        print(f"mstactile: error: {exc}", file=sys.stderr)
+        return 1
+    failed = []
+    for run, outcome in dispatch(list(plan.runs), cfg.dispatch, cfg.workers, plan.cpus_per_run, cfg.ray_address):
+        if isinstance(outcome, BaseException):
+            failed.append(run.name)
+            print(f"mstactile: error: run {run.name}: {outcome}", file=sys.stderr)
+        else:
+            for record in outcome:
+                log(record)
+    if failed:
+        print(f"mstactile: error: {len(failed)} run(s) failed ({', '.join(failed)}); their finished steps are kept, "
+              "rerun to continue", file=sys.stderr)
+        return 1
+
+    runs = [dict(name=r.name, tactile=r.tactile, objects=r.objects_label, seed=r.seed,
+                 env_steps=trained_steps(r.train.out), results=json.loads((r.evaluate.out / RESULTS).read_text()))
+            for r in plan.runs]
+    summary = report.build_summary(path.stem, runs)
+    report.write_report(out / "report", summary, [r.evaluate.out / RESULTS for r in plan.runs],
+                        [r.name for r in plan.runs], timings)
+    print((out / "report" / "report.md").read_text())
+    print(f"experiment4: wrote {out / 'report'} ({time.perf_counter() - started:.0f} s in this invocation)")
+    return 0

@@ -1,0 +1,182 @@
+"""The Experiment 4 report: success of tactile modes E and V trained on the 10- and 100-object
+sets, on their seen objects and on held-out objects, with 95% intervals, beside the paper's
+finding, and whether this run agrees with it.
+
+A cell pools the training seeds of one (tactile mode, object set): with one run its evaluation's
+interval (Wilson's, or a bootstrap over evaluation seeds); with several a bootstrap over the
+training runs (each run's episodes resampled together), which also covers seed-to-seed variation.
+
+The paper's finding is checked as claims, each a difference of two cells. Its 95% interval is
+the normal approximation from the two cells' intervals (half-width / 1.96 as each one's standard
+error): "A above B" agrees when that interval lies above 0 and disagrees when below; "A stays at
+B" agrees when A is no more than STAY_MARGIN below B (the interval's low end above -STAY_MARGIN)
+and disagrees when A is clearly below B (the interval's high end below 0). Anything else is
+inconclusive. The run agrees when every claim agrees, disagrees when any claim disagrees.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from maniskill_tactile.evaluation.report import plot_success_comparison  # noqa: E402
+from maniskill_tactile.evaluation.stats import Z_95, bootstrap_over_seeds, wilson_interval  # noqa: E402
+
+ROLES = ("seen", "held-out")
+STAY_MARGIN = 0.10
+# (what the paper found, kind, cell A, cell B); a cell is (tactile mode, object-set label, role)
+CLAIMS = (
+    ("E drops from 10 to 100 training objects (held-out objects)", "above", ("E", "10", "held-out"),
+     ("E", "100", "held-out")),
+    ("V stays from 10 to 100 training objects (held-out objects)", "stays", ("V", "100", "held-out"),
+     ("V", "10", "held-out")),
+    ("V above E on held-out objects, 10 training objects", "above", ("V", "10", "held-out"), ("E", "10", "held-out")),
+    ("V above E on held-out objects, 100 training objects", "above", ("V", "100", "held-out"),
+     ("E", "100", "held-out")),
+)
+FILES = ("report.md", "summary.json", "success_table.png", "success_by_run.png")
+
+
+def run_success(results: dict, role: str) -> dict | None:
+    """One evaluation's success on the sets of `role` (several held-out sets are pooled)."""
+    sets = [s for s in results["sets"] if s["role"] == role]
+    if not sets:
+        return None
+    if len(sets) == 1:
+        return dict(sets[0]["success"], episodes=sets[0]["episodes"])
+    successes, episodes = sum(s["success"]["successes"] for s in sets), sum(s["episodes"] for s in sets)
+    low, high = wilson_interval(successes, episodes)
+    return dict(rate=successes / episodes, low=low, high=high, method="Wilson", successes=successes, episodes=episodes)
+
+
+def cell(per_run: list[dict]) -> dict:
+    """Pool the training runs of one (tactile, objects, role)."""
+    if len(per_run) == 1:
+        return dict(per_run[0], runs=1)
+    outcomes = [[True] * r["successes"] + [False] * (r["episodes"] - r["successes"]) for r in per_run]
+    low, high = bootstrap_over_seeds(outcomes)
+    successes, episodes = sum(r["successes"] for r in per_run), sum(r["episodes"] for r in per_run)
+    return dict(rate=successes / episodes, low=low, high=high, method=f"bootstrap over {len(per_run)} training runs",
+                successes=successes, episodes=episodes, runs=len(per_run))
+
+
+def compare(kind: str, a: dict | None, b: dict | None) -> dict:
+    """The claim's difference a - b with its 95% interval, and the verdict."""
+    if a is None or b is None:
+        return dict(difference=None, low=None, high=None, verdict="inconclusive", why="not measured by this preset")
+    se = math.hypot(*((c["high"] - c["low"]) / (2 * Z_95) for c in (a, b)))
+    difference = a["rate"] - b["rate"]
+    low, high = difference - Z_95 * se, difference + Z_95 * se
+    if kind == "above":
+        verdict = "agree" if low > 0 else "disagree" if high < 0 else "inconclusive"
+    else:
+        verdict = "agree" if low > -STAY_MARGIN else "disagree" if high < 0 else "inconclusive"
+    return dict(difference=difference, low=low, high=high, verdict=verdict)
+
+
+def overall(verdicts: list[str]) -> str:
+    return "disagree" if "disagree" in verdicts else "agree" if all(v == "agree" for v in verdicts) else "inconclusive"
+
+
+def build_summary(preset: str, runs: list[dict]) -> dict:
+    """runs: each with name, tactile, objects (label), seed, env_steps and results (its results.json)."""
+    cells = {}
+    for key in dict.fromkeys((r["tactile"], r["objects"]) for r in runs):
+        mine = [r for r in runs if (r["tactile"], r["objects"]) == key]
+        for role in ROLES:
+            per_run = [s for s in (run_success(r["results"], role) for r in mine) if s is not None]
+            if per_run:
+                cells[(*key, role)] = cell(per_run)
+    claims = [dict(claim=text, **compare(kind, cells.get(a), cells.get(b))) for text, kind, a, b in CLAIMS]
+    table = [dict(tactile=t, objects=o, role=role, **c) for (t, o, role), c in cells.items()]
+    per_run = [dict(name=r["name"], tactile=r["tactile"], objects=r["objects"], seed=r["seed"], env_steps=r["env_steps"],
+                    **{role: run_success(r["results"], role) for role in ROLES}) for r in runs]
+    return dict(preset=preset, cells=table, claims=claims, verdict=overall([c["verdict"] for c in claims]), runs=per_run)
+
+
+# ---------------------------------------------------------------- files
+def write_report(folder: Path, summary: dict, result_files: list[Path], run_names: list[str],
+                 timings: list[dict]) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    plot_table(summary, folder / "success_table.png")
+    plot_success_comparison(result_files, folder / "success_by_run.png", run_names)
+    (folder / "report.md").write_text(markdown(summary, timings))
+
+
+def _rate(c: dict | None) -> str:
+    return "-" if c is None else f"{c['rate']:.0%} [{c['low']:.0%}, {c['high']:.0%}] (n={c['episodes']})"
+
+
+def _difference(c: dict) -> str:
+    return "-" if c["difference"] is None else f"{c['difference']:+.0%} [{c['low']:+.0%}, {c['high']:+.0%}]"
+
+
+SENTENCES = {
+    "agree": "This run agrees with the paper: every claim below holds within its 95% interval.",
+    "disagree": "This run disagrees with the paper: at least one claim below is contradicted beyond its 95% interval.",
+    "inconclusive": "This run is inconclusive about the paper's finding: no claim is contradicted, but not every "
+                    "claim is borne out beyond its 95% interval (too few runs or episodes, or cells not measured).",
+}
+
+
+def markdown(summary: dict, timings: list[dict]) -> str:
+    cells = {(c["tactile"], c["objects"], c["role"]): c for c in summary["cells"]}
+    keys = list(dict.fromkeys((c["tactile"], c["objects"]) for c in summary["cells"]))
+    lines = [f"# Experiment 4, preset `{summary['preset']}`", "",
+             SENTENCES[summary["verdict"]], "",
+             "Success rate (the stability check's) of policies with tactile mode E (no per-taxel reading) and V "
+             "(per-taxel forces), trained on the 10- and 100-object sets, on their training objects (seen) and on "
+             "held-out objects. 95% intervals; n = episodes; several training seeds are pooled with a bootstrap "
+             "over the runs.", "",
+             "| tactile | training objects | seen | held-out | training runs |", "| --- | --- | --- | --- | --- |"]
+    for tactile, objects in keys:
+        runs = max(cells.get((tactile, objects, role), {}).get("runs", 0) for role in ROLES)
+        lines.append(f"| {tactile} | {objects} | {_rate(cells.get((tactile, objects, 'seen')))} | "
+                     f"{_rate(cells.get((tactile, objects, 'held-out')))} | {runs} |")
+    lines += ["", "## Beside the paper's finding", "",
+              "Zhang et al. (Experiment 4): E drops as the training objects grow from 10 to 100, V stays; V is above "
+              "E on the held-out objects. Each claim as a difference of two cells of the table (95% interval, "
+              f"normal approximation; 'stays' allows a drop of at most {STAY_MARGIN:.0%}):", "",
+              "| the paper | this run: difference [95% CI] | agrees? |", "| --- | --- | --- |"]
+    lines += [f"| {c['claim']} | {_difference(c)} | {c['verdict']} |" for c in summary["claims"]]
+    lines += ["", "![success](success_table.png)", "", "## Runs", "",
+              "| run | env steps | seen | held-out |", "| --- | --- | --- | --- |"]
+    lines += [f"| {r['name']} | {r['env_steps']} | {_rate(r['seen'])} | {_rate(r['held-out'])} |" for r in summary["runs"]]
+    lines += ["", "![success by run](success_by_run.png)", "", "## Steps of this invocation", "",
+              "| step | action | seconds |", "| --- | --- | --- |"]
+    lines += [f"| {t['step']} | {t['action']} | {t['seconds']:.0f} |" for t in timings]
+    return "\n".join(lines) + "\n"
+
+
+def plot_table(summary: dict, path: Path) -> None:
+    """The table as bars: a panel per role, object sets on x, a bar per tactile mode, 95% intervals."""
+    cells = {(c["tactile"], c["objects"], c["role"]): c for c in summary["cells"]}
+    modes = list(dict.fromkeys(c["tactile"] for c in summary["cells"]))
+    labels = list(dict.fromkeys(c["objects"] for c in summary["cells"]))
+    width = 0.8 / len(modes)
+    fig, axes = plt.subplots(1, len(ROLES), figsize=(4 + 1.2 * len(labels) * len(modes), 3.5), sharey=True)
+    for ax, role in zip(axes, ROLES):
+        for i, mode in enumerate(modes):
+            xs = [x for x, label in enumerate(labels) if (mode, label, role) in cells]
+            found = [cells[(mode, labels[x], role)] for x in xs]
+            rates = np.array([c["rate"] for c in found])
+            bars = np.array([rates - [c["low"] for c in found], [c["high"] for c in found] - rates]).clip(min=0)
+            # lists: matplotlib 3.11 warns on a (2, 1) array of error bars (a single bar)
+            ax.bar((np.array(xs) + (i - (len(modes) - 1) / 2) * width).tolist(), rates.tolist(), width,
+                   yerr=bars.tolist(), capsize=3, label=f"tactile {mode}")
+        ax.set_xticks(range(len(labels)), [f"{label} objects" for label in labels])
+        ax.set_title(f"{role} objects")
+        ax.set_ylim(0, 1.05)
+    axes[0].set_ylabel("success rate (95% CI)")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,152 @@
+"""Policies the stages run (collection, rollout, evaluation, demonstrations). A policy is built per
+worker from its name and options, and is asked for one batched action per step; a trained policy
+plugs in here as one more entry."""
+
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from maniskill_tactile.envs.tactile_grasp import TactileGraspEnv
+from maniskill_tactile.scripted import ScriptedGrasp
+
+
+class Policy(Protocol):
+    def reset(self, seed: int) -> None: ...
+
+    def act(self, obs) -> torch.Tensor: ...  # (N, 8) joint positions + gripper width
+
+
+class RandomPolicy:
+    """Uniform random joint targets near the current arm pose and a random gripper width."""
+
+    def __init__(self, env: TactileGraspEnv, scale: float = 0.1):
+        self.env, self.scale = env, scale
+        self.rng = np.random.RandomState(0)
+
+    def reset(self, seed: int) -> None:
+        self.rng = np.random.RandomState(seed)
+
+    def act(self, obs) -> torch.Tensor:
+        qpos = self.env.agent.robot.get_qpos()[:, :7]
+        delta = torch.as_tensor(self.rng.uniform(-self.scale, self.scale, qpos.shape), dtype=torch.float32)
+        width = torch.as_tensor(self.rng.uniform(0, 0.08, (len(qpos), 1)), dtype=torch.float32)
+        return torch.cat([qpos + delta.to(qpos.device), width.to(qpos.device)], dim=1)
+
+
+class ScriptedPolicy:
+    """The scripted antipodal grasp, with a grasp-position error of `noise` metres (std)."""
+
+    def __init__(self, env: TactileGraspEnv, noise: float = 0.0):
+        self.env, self.noise = env, noise
+        self.grasp: ScriptedGrasp | None = None
+
+    def reset(self, seed: int) -> None:
+        self.grasp = ScriptedGrasp(self.env, position_noise=self.noise, seed=seed)
+        self.grasp.reset()
+
+    def act(self, obs) -> torch.Tensor:
+        return self.grasp.act()
+
+
+# ---------------------------------------------------------------- policy specs
+# A spec names a policy on the command line: "scripted", "scripted:0.02" (grasp-position noise,
+# metres), "random", "checkpoint:DIR" (a trained policy of `mstactile train`), "lerobot:DIR" (a
+# LeRobot checkpoint's pretrained_model folder, maniskill_tactile.lerobot_policy). Each prefix maps to
+# a function of (argument, env) -> Policy; `policy_loader` checks the spec before any env exists.
+TRAINED_POLICY_MODULE = "maniskill_tactile.train.policy"
+CHECKPOINT_FILE = "policy.json"
+
+
+def _scripted(argument: str | None):
+    try:
+        noise = 0.0 if argument is None else float(argument)
+    except ValueError:
+        noise = -1.0
+    if not noise >= 0:
+        raise ValueError(f"policy 'scripted:{argument}' is not allowed; the noise after 'scripted:' must be metres >= 0")
+    return lambda env: ScriptedPolicy(env, noise)
+
+
+def _random(argument: str | None):
+    if argument is not None:
+        raise ValueError(f"policy 'random:{argument}' is not allowed; 'random' takes no argument")
+    return lambda env: RandomPolicy(env)
+
+
+def _checkpoint(argument: str | None):
+    import importlib
+
+    checkpoint_record(argument)
+    try:
+        module = importlib.import_module(TRAINED_POLICY_MODULE)
+    except ModuleNotFoundError as exc:
+        raise ValueError(f"policy 'checkpoint:{argument}' needs the module {TRAINED_POLICY_MODULE} "
+                         f"(of `mstactile train`), which is missing: {exc}") from None
+    return lambda env: module.load_trained_policy(argument, env)
+
+
+def _lerobot(argument: str | None):
+    from maniskill_tactile import lerobot_policy  # imports LeRobot only when the policy is built
+
+    checkpoint = lerobot_policy.read_checkpoint(argument)
+    return lambda env: lerobot_policy.LeRobotPolicy(checkpoint, env)
+
+
+POLICY_LOADERS = {"scripted": _scripted, "random": _random, "checkpoint": _checkpoint, "lerobot": _lerobot}
+
+
+def _split_spec(spec: str) -> tuple[str, str | None]:
+    prefix, colon, argument = spec.partition(":")
+    if prefix not in POLICY_LOADERS:
+        raise ValueError(f"unknown policy {spec!r}; allowed: scripted, scripted:NOISE_M, random, checkpoint:DIR, "
+                         "lerobot:DIR")
+    return prefix, argument if colon else None
+
+
+def policy_loader(spec: str):
+    """A function env -> Policy for `spec`; a bad spec raises ValueError here, before any env is built."""
+    prefix, argument = _split_spec(spec)
+    return POLICY_LOADERS[prefix](argument)
+
+
+def load_policy(spec: str, env: TactileGraspEnv) -> Policy:
+    """The policy `spec` names, acting in `env` (the ManiSkill env, not a wrapper)."""
+    return policy_loader(spec)(env)
+
+
+def checkpoint_record(folder: str | None) -> dict:
+    """The checked DIR/policy.json of a trained policy."""
+    import json
+    from pathlib import Path
+
+    path = Path(folder or "") / CHECKPOINT_FILE
+    if not folder or not path.is_file():
+        raise ValueError(f"policy 'checkpoint:{folder or ''}' is not allowed; {str(path)!r} does not exist")
+    try:
+        record = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{str(path)!r} is not valid JSON: {exc}") from None
+    missing = [key for key in ("algorithm", "env", "train_objects") if key not in record]
+    if missing:
+        raise ValueError(f"{str(path)!r} lacks the key {missing[0]!r}; a trained policy's {CHECKPOINT_FILE} "
+                         "has algorithm, env, encoder and train_objects")
+    return record
+
+
+def policy_env_config(spec: str):
+    """The training EnvConfig of a checkpoint spec (its objects those of training), None for the
+    other policies, which act in whatever env they are given."""
+    from maniskill_tactile.config import EnvConfig, deferred_checks
+
+    prefix, argument = _split_spec(spec)
+    if prefix != "checkpoint":
+        return None
+    with deferred_checks():  # checked when the caller replaces its objects
+        return EnvConfig.from_dict(checkpoint_record(argument)["env"])
+
+
+def policy_train_objects(spec: str) -> tuple[str, ...] | None:
+    """The object ids a checkpoint was trained on; None for the other policies."""
+    prefix, argument = _split_spec(spec)
+    return tuple(checkpoint_record(argument)["train_objects"]) if prefix == "checkpoint" else None

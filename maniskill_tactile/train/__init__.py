@@ -1,0 +1,1 @@
+"""The training stage: off-policy RL (SAC, MPO) on TactileGrasp-v1 with a frozen image encoder."""

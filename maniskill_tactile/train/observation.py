@@ -1,0 +1,85 @@
+"""The policy's input: TactileGrasp-v1's observation as one flat float32 vector per env.
+
+    image mode:  [wrist-image embeddings x F | proprioception x F | tactile x F | time remaining]
+    state mode:  [noisy object pose x F, object one-hot | proprioception x F | tactile x F | time remaining]
+
+F is the env's frame stack (the paper's memory of 5), proprioception the TCP pose and the
+gripper width. The frozen image encoder runs here, once per env step, as an env wrapper (not
+inside the policy, where SB3-style code would put it back in train mode and copy it for actor
+and critic); its own memory keeps the last F embeddings, so the replay buffer stores embeddings,
+never images (2M transitions of 5 stacked 64x64 frames would be ~250 GB).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+WRIST_CAMERA = "hand_camera"
+
+
+def policy_input_size(base, embedding_dim: int | None) -> int:
+    """Length of the flat policy input of a TactileGrasp-v1 env, with an encoder of this
+    embedding size (image mode) or without one (state mode)."""
+    cfg = base.config
+    frames = cfg.frame_stack
+    perception = embedding_dim * frames if embedding_dim else 7 * frames + len(cfg.object_ids)
+    return perception + (7 + 1) * frames + cfg.tactile_spec.dim * frames + 1
+
+
+class PolicyInput:
+    """The flat policy input of a TactileGrasp-v1 env's batched observations, with the memory of
+    image embeddings it keeps between steps. Used by the training wrapper below and by a
+    trained policy acting in a plain env (evaluation, collection)."""
+
+    def __init__(self, base, encoder=None):
+        if encoder is not None and base.obs_mode != "rgb":
+            raise ValueError(f"obs_mode={base.obs_mode!r} does not fit the policy input: "
+                             "an image encoder needs obs_mode='rgb'")
+        if encoder is not None and encoder.image_size != base.config.wrist_camera_size:
+            raise ValueError(f"encoder image size {encoder.image_size} does not match the env's "
+                             f"wrist_camera_size {base.config.wrist_camera_size}")
+        self.base, self.encoder = base, encoder
+        self.size = policy_input_size(base, encoder.embedding_dim if encoder is not None else None)
+        self._embeddings: torch.Tensor | None = None  # (N, F, E)
+
+    def __call__(self, obs: dict) -> torch.Tensor:
+        base, frames = self.base, self.base.config.frame_stack
+        if self.encoder is not None:
+            perception = self._stacked_embeddings(obs["sensor_data"][WRIST_CAMERA]["rgb"])
+        else:
+            perception = torch.cat(base.perceived_object_state(), dim=1)
+        agent, extra = obs["agent"], obs["extra"]
+        proprio = torch.cat([agent["tcp_pose"].reshape(-1, frames, 7), agent["gripper_width"].reshape(-1, frames, 1)],
+                            dim=2).flatten(1)
+        return torch.cat([perception.to(base.device), proprio, extra["tactile"], extra["time_remaining"][:, -1:]],
+                         dim=1).float()
+
+    def _stacked_embeddings(self, images: torch.Tensor) -> torch.Tensor:
+        """The current frame's embedding pushed into the memory; a new episode (no step taken
+        yet) fills its env's memory with it, as the env does for its own stacked features."""
+        base, frames = self.base, self.base.config.frame_stack
+        embedding = torch.as_tensor(self.encoder.embed(images), device=base.device)  # (N, E)
+        fresh = (base.elapsed_steps == 0)[:, None, None]
+        if self._embeddings is None or self._embeddings.shape[0] != embedding.shape[0]:
+            self._embeddings = embedding[:, None].repeat(1, frames, 1)
+        pushed = torch.cat([self._embeddings[:, 1:], embedding[:, None]], dim=1)
+        self._embeddings = torch.where(fresh, embedding[:, None].expand_as(pushed), pushed)
+        return self._embeddings.flatten(1)
+
+
+class PolicyObservation(gym.ObservationWrapper):
+    """Wraps a batched ManiSkill TactileGrasp-v1 env (obs_mode "rgb" with an encoder; any without:
+    state mode reads the perceived object state from the env); its observations become the (N, D)
+    float32 policy input on the env's device."""
+
+    def __init__(self, env: gym.Env, encoder=None):
+        super().__init__(env)
+        self.policy_input = PolicyInput(env.unwrapped, encoder)
+        size = self.policy_input.size
+        self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (size,), np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (env.unwrapped.num_envs, size), np.float32)
+
+    def observation(self, obs: dict) -> torch.Tensor:
+        return self.policy_input(obs)

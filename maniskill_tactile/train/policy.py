@@ -1,0 +1,79 @@
+"""A trained policy's folder, and the policy that acts from it in a plain TactileGrasp-v1 env.
+
+DIR/policy.json   the algorithm and its config, the training EnvConfig and objects, the encoder
+                  folder (image mode) or null (state mode), the action box, the env steps trained
+DIR/agent.pt      the agent's state_dict (networks, optimizers: what `mstactile train` writes)
+
+`mstactile evaluate --policy checkpoint:DIR` and `mstactile collect --policy checkpoint:DIR` load it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from maniskill_tactile.config import EnvConfig, check_policy_input
+from maniskill_tactile.train.mpo import MPOAgent, MPOConfig
+from maniskill_tactile.train.observation import PolicyInput
+from maniskill_tactile.train.sac import SACAgent, SACConfig
+
+POLICY_FILE = "policy.json"
+WEIGHTS_FILE = "agent.pt"
+ALGORITHMS = {"sac": (SACConfig, SACAgent), "mpo": (MPOConfig, MPOAgent)}
+
+
+def build_agent(algorithm: str, obs_dim: int, action_dim: int, options: dict, device: str = "cpu"):
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"--algorithm={algorithm!r} is not allowed; allowed: {', '.join(ALGORITHMS)}")
+    config_class, agent_class = ALGORITHMS[algorithm]
+    return agent_class(obs_dim, action_dim, config_class(**options), device)
+
+
+def save_policy(folder: Path, algorithm: str, agent, agent_config, env_config: EnvConfig, encoder: Path | None,
+                obs_dim: int, action_low: np.ndarray, action_high: np.ndarray, env_steps: int):
+    folder.mkdir(parents=True, exist_ok=True)
+    torch.save(agent.state_dict(), folder / f"{WEIGHTS_FILE}.tmp")
+    (folder / f"{WEIGHTS_FILE}.tmp").replace(folder / WEIGHTS_FILE)
+    record = dict(algorithm=algorithm, agent=dataclasses.asdict(agent_config), env=env_config.to_dict(),
+                  train_objects=list(env_config.object_ids), encoder=str(Path(encoder).resolve()) if encoder else None,
+                  obs_dim=obs_dim, action_low=action_low.tolist(), action_high=action_high.tolist(), env_steps=env_steps)
+    (folder / POLICY_FILE).write_text(json.dumps(record, indent=1))
+
+
+class TrainedPolicy:
+    """Acts deterministically (the policy's mean) from the env's batched observations."""
+
+    def __init__(self, env, agent, encoder, action_low: np.ndarray, action_high: np.ndarray):
+        self.input = PolicyInput(env, encoder)
+        self.agent = agent
+        self.low = torch.as_tensor(action_low, device=env.device)
+        self.high = torch.as_tensor(action_high, device=env.device)
+
+    def reset(self, seed: int) -> None:  # the input's memory refills at each episode's first step
+        pass
+
+    def act(self, obs) -> torch.Tensor:
+        action = self.agent.act(self.input(obs), deterministic=True).to(self.low.device)
+        return self.low + (action + 1) * 0.5 * (self.high - self.low)
+
+
+def load_trained_policy(folder: str | Path, env) -> TrainedPolicy:
+    """The policy in `folder`, acting in `env` (the ManiSkill env, whose options must match its training's)."""
+    folder = Path(folder)
+    if not (folder / POLICY_FILE).is_file() or not (folder / WEIGHTS_FILE).is_file():
+        raise ValueError(f"{str(folder)!r} is not a trained policy (no {POLICY_FILE} and {WEIGHTS_FILE})")
+    record = json.loads((folder / POLICY_FILE).read_text())
+    check_policy_input(record["env"], env.config, f"the policy in {str(folder)!r}")
+    encoder = None
+    if record["encoder"]:
+        from maniskill_tactile.encoders import load_encoder
+
+        encoder = load_encoder(record["encoder"], device=env.device)
+    low, high = np.asarray(record["action_low"], np.float32), np.asarray(record["action_high"], np.float32)
+    agent = build_agent(record["algorithm"], record["obs_dim"], len(low), record["agent"])
+    agent.load_state_dict(torch.load(folder / WEIGHTS_FILE, weights_only=False))
+    return TrainedPolicy(env, agent, encoder, low, high)

@@ -1,0 +1,169 @@
+"""`mstactile train`: SAC or MPO on TactileGrasp-v1, from the frozen encoder's wrist-image
+embedding (image mode, Experiment 4) or the noisy object pose and one-hot id (state mode), with
+proprioception, a tactile mode and the time remaining, stacked over the last frames.
+
+OUT holds run.json (the run's options: what --resume checks), the loop's checkpoint.pt, replay
+buffers and TensorBoard logs (tb/), and policy/ (the latest policy, which `mstactile evaluate`
+and `collect` load as `checkpoint:OUT/policy`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated
+
+import tyro
+
+from maniskill_tactile.config import EnvConfig, EnvOptions
+from maniskill_tactile.presets import apply_preset, load_preset
+from maniskill_tactile.train.loop import LoopConfig
+from maniskill_tactile.train.mpo import MPOConfig
+from maniskill_tactile.train.policy import ALGORITHMS
+from maniskill_tactile.train.sac import SACConfig
+
+PRESETS = Path("train/presets")  # relative to the repository root, where users run stages
+RUN_FILE = "run.json"
+POLICY_FOLDER = "policy"
+
+
+@dataclass
+class TrainConfig:
+    """Train a grasping policy (SAC or MPO) on TactileGrasp-v1 with a frozen image encoder (or the
+    state input), tactile inputs and demo injection; checkpoints, resume, TensorBoard."""
+
+    out: Path = Path("train/runs/default")
+    """run folder (checkpoints, buffers, TensorBoard, the final policy in OUT/policy)"""
+    preset: str | None = None
+    """a file of train/presets/ (its name or a path): its options replace those left at their defaults"""
+    algorithm: str = "sac"
+    """sac or mpo"""
+    encoder: Path | None = None
+    """frozen image encoder folder (`mstactile pretrain`): image mode; none: state mode (noisy object pose + id)"""
+    env: EnvOptions = field(default_factory=EnvConfig)
+    """the task's options"""
+    num_envs: int = 2
+    """env worker processes (one env each; one per core is the fastest)"""
+    demo_episodes: int = 20
+    """scripted-grasp episodes written into the replay before learning (0: no demo injection)"""
+    demo_noise: float = 0.0
+    """grasp-position error of the demonstrations, metres (std)"""
+    reward_scale: float = 0.01
+    """factor on the env's dense reward (its grasp reward reaches 1000)"""
+    replay_capacity: int = 2_000_000
+    """transitions the online replay buffer keeps (the paper's 2M)"""
+    loop: Annotated[LoopConfig, tyro.conf.OmitArgPrefixes] = field(default_factory=LoopConfig)
+    """the training loop"""
+    sac: SACConfig = field(default_factory=SACConfig)
+    """SAC's options (with --algorithm sac)"""
+    mpo: MPOConfig = field(default_factory=MPOConfig)
+    """MPO's options (with --algorithm mpo)"""
+    overwrite: bool = False
+    """delete OUT first"""
+
+    @property
+    def agent_config(self):
+        return self.sac if self.algorithm == "sac" else self.mpo
+
+    def record(self) -> dict:
+        """What defines the run (a resume must match it, but for its step budget)."""
+        data = json.loads(json.dumps(dataclasses.asdict(self), default=str))
+        data["env"] = self.env.to_dict()
+        for key in ("out", "preset", "overwrite"):
+            data.pop(key)
+        for key in ("total_steps", "resume", "progress"):
+            data["loop"].pop(key)
+        return data
+
+
+def resolve(cfg: TrainConfig) -> TrainConfig:
+    """The config with its preset applied, checked."""
+    if cfg.preset is not None:
+        cfg = apply_preset(cfg, load_preset(Path(cfg.preset), PRESETS), f"preset {cfg.preset!r}")
+    if cfg.algorithm not in ALGORITHMS:
+        raise ValueError(f"--algorithm={cfg.algorithm!r} is not allowed; allowed: {', '.join(ALGORITHMS)}")
+    for name in ("num_envs", "replay_capacity"):
+        if getattr(cfg, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')}={getattr(cfg, name)} is not allowed; it must be >= 1")
+    if cfg.demo_episodes < 0 or not cfg.demo_noise >= 0 or not cfg.reward_scale > 0:
+        raise ValueError(f"--demo-episodes={cfg.demo_episodes}, --demo-noise={cfg.demo_noise}, "
+                         f"--reward-scale={cfg.reward_scale}: they must be >= 0, >= 0 and > 0")
+    if cfg.loop.resume and cfg.overwrite:
+        raise ValueError("--resume and --overwrite exclude each other")
+    if cfg.encoder is not None:
+        from maniskill_tactile.encoders import load_encoder
+
+        encoder = load_encoder(cfg.encoder)  # a folder that is no encoder is refused here
+        if encoder.image_size != cfg.env.wrist_camera_size:
+            raise ValueError(f"--encoder {str(cfg.encoder)!r} takes {encoder.image_size}x{encoder.image_size} images; "
+                             f"--wrist-camera-size is {cfg.env.wrist_camera_size}")
+    return cfg
+
+
+def prepare_out(cfg: TrainConfig):
+    run_file = cfg.out / RUN_FILE
+    if cfg.overwrite and cfg.out.exists():
+        shutil.rmtree(cfg.out)
+    if cfg.loop.resume:
+        if not run_file.is_file():
+            raise ValueError(f"--resume: {str(cfg.out)!r} holds no training run ({RUN_FILE} missing)")
+        recorded, requested = json.loads(run_file.read_text()), cfg.record()
+        changed = _first_difference(recorded, requested)
+        if changed:
+            raise ValueError(f"--resume: option {changed!r} differs from the run in {str(cfg.out)!r}")
+    elif cfg.out.exists() and any(cfg.out.iterdir()):
+        raise ValueError(f"output folder {str(cfg.out)!r} exists; pass --resume to continue it or --overwrite to replace it")
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    run_file.write_text(json.dumps(cfg.record(), indent=1))
+
+
+def _first_difference(a, b, prefix: str = "") -> str | None:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b)):
+            found = _first_difference(a.get(key), b.get(key), f"{prefix}{key}.")
+            if found:
+                return found
+        return None
+    return prefix.rstrip(".") if a != b else None
+
+
+def run_train(cfg: TrainConfig) -> int:
+    from maniskill_tactile.train.demos import fill_demonstrations
+    from maniskill_tactile.train.envs import make_training_envs
+    from maniskill_tactile.train.loop import seed_everything, train
+    from maniskill_tactile.train.policy import build_agent, save_policy
+    from maniskill_tactile.train.replay import ReplayBuffer
+
+    cfg = resolve(cfg)
+    prepare_out(cfg)
+    mode = f"image mode, encoder {cfg.encoder}" if cfg.encoder else "state mode"
+    print(f"training {cfg.algorithm} ({mode}, tactile {cfg.env.tactile}) on {len(cfg.env.object_ids)} objects, "
+          f"{cfg.loop.total_steps} env steps, {cfg.num_envs} envs, into {cfg.out.resolve()}")
+    envs = make_training_envs(cfg.env, cfg.num_envs, str(cfg.encoder) if cfg.encoder else None,
+                              cfg.reward_scale, cfg.demo_noise)
+    try:
+        obs_dim, action_space = envs.single_observation_space.shape[0], envs.single_action_space
+        seed_everything(cfg.loop.seed)  # before the networks are built: seeded weights
+        agent_cfg = cfg.agent_config
+        agent = build_agent(cfg.algorithm, obs_dim, action_space.shape[0], dataclasses.asdict(agent_cfg), cfg.loop.device)
+        replay = ReplayBuffer(obs_dim, action_space.shape[0], cfg.num_envs, cfg.replay_capacity,
+                              agent_cfg.n_step, agent_cfg.gamma)
+
+        def fill_demo(buffer):
+            result = fill_demonstrations(envs, buffer, cfg.demo_episodes, seed=cfg.loop.seed + 10**6)
+            print(f"demo injection: {result['demo_episodes']} scripted episodes, success "
+                  f"{result['demo_success_rate']:.0%}, {len(buffer)} transitions")
+
+        def write_policy(env_steps: int, run_dir: Path):
+            save_policy(run_dir / POLICY_FOLDER, cfg.algorithm, agent, agent_cfg, cfg.env, cfg.encoder, obs_dim,
+                        action_space.low, action_space.high, env_steps)
+
+        counters = train(envs, agent, replay, cfg.loop, cfg.out, fill_demo if cfg.demo_episodes else None, write_policy)
+    finally:
+        envs.close()
+    print(f"trained {counters['env_steps']} env steps, {counters['updates']} updates, {counters['episodes']} "
+          f"episodes; policy in {(cfg.out / POLICY_FOLDER).resolve()}")
+    return 0

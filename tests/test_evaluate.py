@@ -1,0 +1,192 @@
+"""`mstactile evaluate` (run_evaluate, as the CLI calls it): intervals, baselines on real envs,
+the held-out refusal, bad input, workers and resuming."""
+
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from maniskill_tactile.config import EnvConfig
+from maniskill_tactile.evaluation import EvaluateConfig, run_evaluate
+from maniskill_tactile.evaluation.report import PLOTS, plot_success_comparison
+from maniskill_tactile.evaluation.run import JOURNAL_FILE, read_journal
+from maniskill_tactile.evaluation.stats import Z_95, bootstrap_over_seeds, wilson_interval
+from maniskill_tactile.evaluation.video import TAXEL_CELLS, video_frames
+from maniskill_tactile.objects import splits
+from maniskill_tactile.policies import TRAINED_POLICY_MODULE
+
+BOXES = ["box:0.04x0.04x0.05", "box:0.03x0.06x0.04"]
+CYLINDERS = ["cylinder:0.022x0.09", "cylinder:0.02x0.07"]
+REPORT_FILES = ["evaluation.json", JOURNAL_FILE, "results.json", "results.md", *PLOTS]
+
+
+# ---------------------------------------------------------------- statistics
+def test_wilson_interval_known_values_and_edges():
+    assert wilson_interval(5, 10) == pytest.approx((0.2366, 0.7634), abs=1e-4)
+    assert wilson_interval(0, 10) == (0.0, pytest.approx(0.2775, abs=1e-4))
+    assert wilson_interval(10, 10) == (pytest.approx(0.7225, abs=1e-4), 1.0)
+    # the bounds are where the score test |p - p0| / sqrt(p0 (1 - p0) / n) reaches z
+    low, high = wilson_interval(81, 263)
+    for bound in (low, high):
+        assert abs(81 / 263 - bound) / math.sqrt(bound * (1 - bound) / 263) == pytest.approx(Z_95)
+    with pytest.raises(ValueError, match="trials=0"):
+        wilson_interval(0, 0)
+
+
+def test_bootstrap_over_seeds():
+    assert bootstrap_over_seeds([[True, False]] * 3) == (0.5, 0.5)  # seeds that agree: no spread
+    low, high = bootstrap_over_seeds([[True] * 4, [False] * 4, [True, True, False, False]])
+    assert 0.0 <= low < 0.5 < high <= 1.0
+
+
+def test_video_frame_lights_the_pressed_taxel():
+    fields = np.zeros((3, 2, 50, 3), np.float32)
+    fields[1, 0, 7] = (0, 2.0, 0)  # left finger, inner pad, row 2, centre column
+    frames = video_frames(np.zeros((3, 64, 64, 3), np.uint8), fields)
+    assert len(frames) == 3 and frames[0].shape == (256, 576, 3)
+    row, col = TAXEL_CELLS[7]
+    y, x = 76 + row * 24 + 4 + 10, 256 + 6 + col * 13 + 5  # inside that taxel's cell of the left panel
+    assert frames[1][y, x].sum() > 3 * frames[0][y, x].sum() + 100
+    assert frames[1][y, x + 13].sum() == frames[0][y, x + 13].sum()  # its neighbour stays dark
+
+
+# ---------------------------------------------------------------- real evaluations
+@pytest.fixture(scope="module")
+def two_sets(tmp_path_factory):
+    """Splits 'boxes' and 'cylinders' of two objects each, beside the real ones."""
+    folder = tmp_path_factory.mktemp("splits")
+    for path in splits.splits_dir().glob("*.json"):
+        (folder / path.name).write_text(path.read_text())
+    for name, objects in (("boxes", BOXES), ("cylinders", CYLINDERS)):
+        (folder / f"{name}.json").write_text(splits.Split(name, "test", 0, tuple(objects), ()).to_json())
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("MSTACTILE_SPLITS_DIR", str(folder))
+        yield ("boxes", "cylinders")
+
+
+def evaluate(out: Path, policy: str, sets, workers: int = 1, **options) -> dict:
+    cfg = EvaluateConfig(policy=policy, sets=tuple(sets), episodes_per_object=1, workers=workers, videos=1,
+                         out=out, env=EnvConfig(episode_steps=40), **options)
+    assert run_evaluate(cfg) == 0
+    return json.loads((out / "results.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def baselines(two_sets, tmp_path_factory):
+    root = tmp_path_factory.mktemp("eval")
+    return root, {policy: evaluate(root / policy, policy, two_sets) for policy in ("scripted", "random")}
+
+
+def test_baselines_write_every_report_file_with_sensible_numbers(baselines):
+    root, results = baselines
+    for policy, result in results.items():
+        assert all((root / policy / name).is_file() for name in REPORT_FILES)
+        assert [s["name"] for s in result["sets"]] == ["boxes", "cylinders"]
+        for s in result["sets"]:
+            assert s["episodes"] == 2 and s["objects"] == 2 and len(s["per_object"]) == 2
+            assert 0 <= s["success"]["low"] <= s["success"]["rate"] <= s["success"]["high"] <= 1
+            assert s["success"]["method"] == "Wilson"
+            assert 0 <= s["grasp_reward"] <= 1000
+            assert set(s["reward_terms"]) == {"touch", "approach", "force", "penalty", "grasp_reward"}
+            assert all(o["grasp_candidates"] > 0 for o in s["per_object"])
+        (video,) = result["videos"]  # the first episode: the first box
+        assert video.startswith("videos/boxes_") and (root / policy / video).stat().st_size > 10_000
+        assert "| boxes |" in (root / policy / "results.md").read_text()
+    boxes = {policy: result["sets"][0] for policy, result in results.items()}
+    assert boxes["scripted"]["success"]["rate"] > boxes["random"]["success"]["rate"]
+    assert boxes["scripted"]["grasp_reward"] > boxes["random"]["grasp_reward"]
+    assert boxes["scripted"]["reward_terms"]["touch"] > boxes["random"]["reward_terms"]["touch"]
+    plot_success_comparison([root / p / "results.json" for p in results], root / "comparison.png")
+    assert (root / "comparison.png").stat().st_size > 5_000
+
+
+def test_two_workers_give_the_results_of_one(baselines, two_sets, tmp_path):
+    root, results = baselines
+    assert evaluate(tmp_path / "two", "scripted", two_sets, workers=2) == results["scripted"]
+    assert read_journal(tmp_path / "two" / JOURNAL_FILE) == read_journal(root / "scripted" / JOURNAL_FILE)
+
+
+def test_a_cut_journal_is_continued(baselines, two_sets, tmp_path):
+    root, results = baselines
+    out = tmp_path / "resumed"
+    out.mkdir()
+    (out / "evaluation.json").write_text((root / "scripted" / "evaluation.json").read_text())
+    lines = (root / "scripted" / JOURNAL_FILE).read_text().splitlines(keepends=True)
+    (out / JOURNAL_FILE).write_text("".join(lines[:3]) + lines[3][:40])  # a kill in the middle of a line
+    assert evaluate(out, "scripted", two_sets) == results["scripted"]
+    assert len((out / JOURNAL_FILE).read_text().splitlines()) == 4
+
+
+# ---------------------------------------------------------------- checkpoints and bad input
+def write_checkpoint(folder: Path, train_objects: list[str]) -> Path:
+    folder.mkdir(parents=True)
+    record = dict(algorithm="sac", env=EnvConfig(objects=("train10",), tactile="V").to_dict(), encoder=None,
+                  train_objects=train_objects)
+    (folder / "policy.json").write_text(json.dumps(record))
+    return folder
+
+
+def test_held_out_set_sharing_training_objects_is_refused(tmp_path):
+    shared = splits.load_split("heldout").objects[3]
+    checkpoint = write_checkpoint(tmp_path / "ckpt", [*splits.load_split("train10").objects, shared])
+    cfg = EvaluateConfig(policy=f"checkpoint:{checkpoint}", sets=("seen", "heldout"), out=tmp_path / "out")
+    with pytest.raises(ValueError, match=f"'heldout' is held out but shares 1 object\\(s\\) .*: {shared}$"):
+        run_evaluate(cfg)
+    assert not (tmp_path / "out").exists()
+
+
+def test_checkpoint_env_options_come_from_its_training(tmp_path):
+    checkpoint = write_checkpoint(tmp_path / "ckpt", list(splits.load_split("train10").objects))
+    cfg = EvaluateConfig(policy=f"checkpoint:{checkpoint}", sets=("seen",), out=tmp_path / "out",
+                         env=EnvConfig(tactile="E", taxel_count=5))
+    with pytest.raises(ValueError, match="--taxel-count is not allowed with a checkpoint policy"):
+        run_evaluate(cfg)
+
+
+@pytest.mark.skipif(importlib.util.find_spec(TRAINED_POLICY_MODULE) is not None,
+                    reason="the trained-policy loader exists")
+def test_checkpoint_without_the_loader_module_is_one_line(tmp_path):
+    checkpoint = write_checkpoint(tmp_path / "ckpt", list(splits.load_split("train10").objects))
+    with pytest.raises(ValueError, match=f"needs the module {TRAINED_POLICY_MODULE}") as info:
+        run_evaluate(EvaluateConfig(policy=f"checkpoint:{checkpoint}", sets=("seen", "heldout"), out=tmp_path / "o"))
+    assert "\n" not in str(info.value) and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("options, message", [
+    (dict(policy="greedy"), "unknown policy 'greedy'"),
+    (dict(policy="scripted:wide"), "policy 'scripted:wide' is not allowed"),
+    (dict(policy="random:1"), "'random' takes no argument"),
+    (dict(policy="checkpoint:{tmp}"), "policy.json' does not exist"),
+    (dict(sets=("no_such_split",)), "unknown split or object 'no_such_split'"),
+    (dict(sets=("seen",)), "set 'seen' .* needs a checkpoint:DIR policy"),
+    (dict(sets=()), "sets=\\(\\) is not allowed"),
+    (dict(episodes_per_object=0), "--episodes-per-object=0 is not allowed"),
+    (dict(workers=0), "--workers=0 is not allowed"),
+    (dict(seeds=(1000,)), "seed 1000 is not allowed"),
+    (dict(protocol="nonesuch"), "unknown protocol 'nonesuch'"),
+    (dict(protocol="baselines", sets=EvaluateConfig().sets, seeds=(1, 2)),
+     "--seeds is not allowed with --protocol baselines"),
+    (dict(env=EnvConfig(objects=("train100",))), "--objects=\\['train100'\\] is not allowed for evaluate"),
+])
+def test_bad_input_is_one_line_and_writes_nothing(options, message, tmp_path):
+    options = {k: v.format(tmp=tmp_path) if isinstance(v, str) else v for k, v in options.items()}
+    with pytest.raises(ValueError, match=message) as info:
+        run_evaluate(EvaluateConfig(**{"sets": BOXES, "out": tmp_path / "out", **options}))
+    assert "\n" not in str(info.value)
+    assert not (tmp_path / "out").exists()
+
+
+def test_out_holding_another_evaluation_is_refused(baselines, two_sets):
+    root, _ = baselines
+    with pytest.raises(ValueError, match="holds an evaluation with another 'policy'; pass --overwrite"):
+        run_evaluate(EvaluateConfig(policy="scripted:0.02", sets=two_sets, out=root / "scripted"))
+
+
+def test_a_protocol_sets_the_sets_episodes_and_seeds():
+    from maniskill_tactile.evaluation.run import apply_protocol
+
+    cfg = apply_protocol(EvaluateConfig(protocol="generalization"))
+    assert (cfg.sets, cfg.episodes_per_object, cfg.seeds) == (("seen", "heldout"), 5, (0, 1, 2))

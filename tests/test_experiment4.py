@@ -1,0 +1,183 @@
+"""`mstactile experiment4`: a tiny pipeline run to its report, killed during training and
+continued; the same runs through a local Ray instance; bad input."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from maniskill_tactile.pipeline import Experiment4Config, run_experiment4
+from maniskill_tactile.pipeline.report import FILES
+
+TRAIN_STEPS = 40
+FIRST_RUN = "E_10_s0"
+SETS = {"10": ["box:0.04x0.04x0.05", "cylinder:0.022x0.09"], "100": ["box:0.04x0.04x0.05", "box:0.05x0.035x0.05"]}
+HELD_OUT = ["cylinder:0.025x0.08", "box:0.03x0.05x0.06"]
+PRESET = {
+    "description": "a pipeline of seconds per step, for tests",
+    "env": {"episode_steps": 15},
+    "collect": {"env": {"objects": SETS["10"] + SETS["100"][1:]}, "policy": "scripted:0.025", "episodes": 2,
+                "workers": 1},
+    "pretrain": {"steps": 10, "batch_size": 16, "eval_every": 5, "save_every": 5},
+    "train": {"algorithm": "sac", "tactile": ["E", "V"], "object_sets": SETS, "seeds": [0], "steps": TRAIN_STEPS,
+              "options": {"num_envs": 1, "demo_episodes": 1, "replay_capacity": 1000,
+                          "loop": {"learning_starts": 10, "batch_size": 16, "checkpoint_every": 10, "log_every": 10},
+                          "sac": {"hidden": [32, 32]}}},
+    "evaluate": {"heldout": HELD_OUT, "episodes_per_object": 1, "seeds": [0], "workers": 1, "videos": 1},
+}
+RUNS = [f"{t}_{label}_s0" for label in SETS for t in ("E", "V")]
+
+
+def write_preset(folder: Path, **changes) -> Path:
+    path = folder / "preset.json"
+    path.write_text(json.dumps(PRESET | changes))
+    return path
+
+
+def invocations(out: Path) -> list[dict[str, dict]]:
+    """steps.jsonl cut into the pipeline's invocations (each starts with data/train)."""
+    calls = []
+    for line in (out / "steps.jsonl").read_text().splitlines():
+        record = json.loads(line)
+        if record["step"] == "data/train":
+            calls.append({})
+        calls[-1][record["step"]] = record
+    return calls
+
+
+def env_steps(run_folder: Path) -> int:
+    return torch.load(run_folder / "checkpoint.pt", weights_only=False)["counters"]["env_steps"]
+
+
+def kill_during_first_training(preset: Path, out: Path, timeout_s: float = 600) -> int:
+    """Start the pipeline in a process group, SIGKILL it all once the first run has a checkpoint
+    short of its budget; returns that checkpoint's env steps."""
+    code = (f"from pathlib import Path; from maniskill_tactile.pipeline import Experiment4Config, run_experiment4; "
+            f"run_experiment4(Experiment4Config(preset={str(preset)!r}, out=Path({str(out)!r}), dispatch='inline'))")
+    process = subprocess.Popen([sys.executable, "-c", code], start_new_session=True, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL, env=os.environ | {"HF_HUB_OFFLINE": "1"})
+    checkpoint = out / "train" / FIRST_RUN / "checkpoint.pt"
+    deadline = time.monotonic() + timeout_s
+    try:
+        while not checkpoint.is_file():
+            assert process.poll() is None, f"the pipeline exited with {process.returncode} before training"
+            assert time.monotonic() < deadline, "no training checkpoint in time"
+            time.sleep(0.05)
+    finally:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+    return env_steps(checkpoint.parent)
+
+
+@pytest.fixture(scope="module")
+def killed_and_resumed(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("experiment4")
+    preset, out = write_preset(folder), folder / "run"
+    killed_at = kill_during_first_training(preset, out)
+    code = run_experiment4(Experiment4Config(preset=str(preset), out=out, dispatch="inline"))
+    return folder, out, killed_at, code
+
+
+def test_killed_during_training_it_continues_to_the_report(killed_and_resumed):
+    _, out, killed_at, code = killed_and_resumed
+    assert code == 0
+    assert 0 < killed_at < TRAIN_STEPS, "the kill did not land during training"
+    first, second = invocations(out)
+    assert [first[s]["action"] for s in ("data/train", "encoder")] == ["started", "started"]
+    assert f"eval/{FIRST_RUN}" not in first
+    assert [second[s]["action"] for s in ("data/train", "encoder")] == ["skipped", "skipped"]
+    assert second[f"train/{FIRST_RUN}"]["action"] == "resumed"
+    assert second[f"train/{FIRST_RUN}"]["from_step"] == killed_at
+    for name in RUNS:
+        assert env_steps(out / "train" / name) == TRAIN_STEPS
+        assert (out / "eval" / name / "results.json").is_file()
+    for name in FILES:
+        assert (out / "report" / name).stat().st_size > 0
+    summary = json.loads((out / "report" / "summary.json").read_text())
+    assert [r["name"] for r in summary["runs"]] == RUNS
+    assert {(c["tactile"], c["objects"], c["role"]) for c in summary["cells"]} == \
+        {(t, label, role) for t in ("E", "V") for label in SETS for role in ("seen", "held-out")}
+    held_out = [c for c in summary["cells"] if c["role"] == "held-out"]
+    assert all(c["episodes"] == len(HELD_OUT) for c in held_out)
+    assert summary["verdict"] in ("agree", "disagree", "inconclusive")
+    report = (out / "report" / "report.md").read_text()
+    assert f"This run {'is inconclusive' if summary['verdict'] == 'inconclusive' else summary['verdict'] + 's'}" in report
+    assert "| E | 10 |" in report and "| V | 100 |" in report
+
+
+def test_a_finished_pipeline_reruns_nothing(killed_and_resumed):
+    folder, out, _, _ = killed_and_resumed
+    assert run_experiment4(Experiment4Config(preset=str(folder / "preset.json"), out=out, dispatch="inline")) == 0
+    last = invocations(out)[-1]
+    assert {record["action"] for record in last.values()} == {"skipped"}
+    assert len(last) == 2 + 2 * len(RUNS)
+
+
+def test_a_finished_step_made_with_other_options_is_refused(killed_and_resumed, tmp_path):
+    _, out, _, _ = killed_and_resumed
+    preset = write_preset(tmp_path, pretrain=PRESET["pretrain"] | {"steps": 11})
+    with pytest.raises(ValueError, match=r"step encoder: .* was made with another 'steps' than this run asks for"):
+        run_experiment4(Experiment4Config(preset=str(preset), out=out, dispatch="inline"))
+
+
+def test_ray_dispatch_gives_the_same_report_files(killed_and_resumed):
+    """Two train + evaluate runs (the uninterrupted '100' ones) through a local Ray instance, on
+    the finished data and encoder of the inline pipeline."""
+    pytest.importorskip("ray")
+    folder, inline, _, _ = killed_and_resumed
+    (folder / "ray").mkdir()
+    preset = write_preset(folder / "ray", train=PRESET["train"] | {"object_sets": {"100": SETS["100"]}})
+    out = folder / "ray" / "run"
+    for step in ("data", "encoder"):
+        shutil.copytree(inline / step, out / step)
+    assert run_experiment4(Experiment4Config(preset=str(preset), out=out, dispatch="ray", workers=2)) == 0
+    steps = invocations(out)[-1]
+    assert [steps[s]["action"] for s in ("data/train", "encoder")] == ["skipped", "skipped"]
+    ray_runs = ["E_100_s0", "V_100_s0"]
+    assert {steps[f"train/{r}"]["action"] for r in ray_runs} == {"started"}
+    assert sorted(p.name for p in (out / "report").iterdir()) == sorted(p.name for p in (inline / "report").iterdir())
+    for name in ray_runs:
+        assert sorted(p.name for p in (out / "eval" / name).iterdir()) == \
+            sorted(p.name for p in (inline / "eval" / name).iterdir())
+        ours, theirs = (json.loads((o / "eval" / name / "results.json").read_text()) for o in (out, inline))
+        assert [(s["name"], s["role"], s["episodes"]) for s in ours["sets"]] == \
+            [(s["name"], s["role"], s["episodes"]) for s in theirs["sets"]]
+        # the same seeded run wherever it runs: the same episodes, to the float
+        ours, theirs = ([json.loads(line) for line in (o / "eval" / name / "episodes.jsonl").read_text().splitlines()]
+                        for o in (out, inline))
+        key = lambda e: (e["set"], e["index"])  # noqa: E731  (the journal's order is the workers')
+        assert [(e["object"], e["success"], e["episode_return"]) for e in sorted(ours, key=key)] == \
+            [(e["object"], e["success"], pytest.approx(e["episode_return"], rel=1e-6)) for e in sorted(theirs, key=key)]
+        assert env_steps(out / "train" / name) == TRAIN_STEPS
+
+
+@pytest.mark.parametrize("changes, message", [
+    (dict(preset="no_such_preset"), "--preset='no_such_preset' is not allowed; presets: paper, small, tiny"),
+    (dict(dispatch="slurm"), "--dispatch='slurm' is not allowed; allowed: ray, processes, inline"),
+    (dict(workers=0), "--workers=0 is not allowed"),
+])
+def test_bad_input_is_one_line(tmp_path, changes, message):
+    with pytest.raises(ValueError) as error:
+        run_experiment4(Experiment4Config(out=tmp_path / "run", **changes))
+    assert str(error.value).startswith(message) and "\n" not in str(error.value)
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("changes, message", [
+    (dict(evaluate=PRESET["evaluate"] | {"heldout": [SETS["10"][0]]}), "heldout shares 1 object(s)"),
+    (dict(pretrain={"out": "elsewhere"}), "preset section 'pretrain' sets 'out', which the pipeline sets itself"),
+    (dict(train=PRESET["train"] | {"steps": 0}), "steps for object set '10' is 0"),
+    (dict(extra={}), "has the key 'extra'"),
+])
+def test_bad_preset_is_one_line(tmp_path, changes, message):
+    with pytest.raises(ValueError) as error:
+        run_experiment4(Experiment4Config(preset=str(write_preset(tmp_path, **changes)), out=tmp_path / "run"))
+    assert message in str(error.value) and "\n" not in str(error.value)
+    assert not (tmp_path / "run").exists()

@@ -1,0 +1,97 @@
+"""Our SAC (and its critic ensemble), and the SB3 reference subclass keeping two learning rates."""
+
+import numpy as np
+import pytest
+import torch
+from torch import distributions as D
+
+from maniskill_tactile.train.networks import CriticEnsemble
+from maniskill_tactile.train.sac import SACAgent, SACConfig, SquashedGaussianActor
+from maniskill_tactile.train.sb3_sac import SB3SAC
+from train_helpers import one_torch_thread, random_batch, saved_and_loaded  # noqa: F401
+
+SMALL = SACConfig(hidden=[32, 32])
+
+
+def test_critic_ensemble_is_independent_mlps_on_the_concatenation():
+    torch.manual_seed(0)
+    critic = CriticEnsemble(5, 2, [8, 8], num_critics=3)
+    obs, action = torch.randn(4, 5), torch.randn(4, 2)
+    q = critic(obs, action)
+    for e in range(3):  # member e as a plain MLP on [obs, action]
+        h = torch.cat([obs, action], -1) @ torch.cat([critic.obs_weight[e], critic.action_weight[e]]) + critic.biases[0][e]
+        for weight, bias in zip(critic.weights, critic.biases[1:]):
+            h = torch.relu(h) @ weight[e] + bias[e]
+        torch.testing.assert_close(q[e], h[:, 0])
+    samples = torch.randn(6, 4, 2)  # N samples per state
+    torch.testing.assert_close(critic(obs, samples)[:, 2], critic(obs, samples[2]))
+
+
+def test_detached_critic_passes_gradient_to_the_action_only():
+    critic = CriticEnsemble(5, 2, [8], num_critics=2)
+    action = torch.randn(4, 2, requires_grad=True)
+    critic(torch.randn(4, 5), action, detach_params=True).sum().backward()
+    assert action.grad.abs().sum() > 0 and all(p.grad is None for p in critic.parameters())
+
+
+def test_squashed_log_prob_matches_torch_distributions():
+    torch.manual_seed(0)
+    actor = SquashedGaussianActor(4, 3, SMALL)
+    obs = torch.randn(10, 4)
+    action, log_prob = actor(obs)
+    mean, log_std = actor.net(obs).chunk(2, -1)
+    reference = D.TransformedDistribution(D.Normal(mean, log_std.clamp(-20, 2).exp()), [D.TanhTransform()])
+    torch.testing.assert_close(log_prob, reference.log_prob(action).sum(-1), rtol=1e-4, atol=1e-4)
+    assert action.abs().max() < 1
+
+
+def test_one_update_moves_every_network_and_polyak_targets():
+    torch.manual_seed(0)
+    agent = SACAgent(4, 2, SMALL)
+    actor_before = [p.clone() for p in agent.actor.parameters()]
+    critic_before = [p.clone() for p in agent.critic.parameters()]
+    target_before = [p.clone() for p in agent.target_critic.parameters()]
+    alpha_before = agent.log_alpha.item()
+    logs = agent.update(random_batch())
+    assert all(not torch.equal(a, b) for a, b in zip(actor_before, agent.actor.parameters()))
+    assert all(not torch.equal(a, b) for a, b in zip(critic_before, agent.critic.parameters()))
+    assert agent.log_alpha.item() != alpha_before
+    for old, new, target in zip(target_before, agent.critic.parameters(), agent.target_critic.parameters()):
+        torch.testing.assert_close(target, (1 - SMALL.tau) * old + SMALL.tau * new)
+    assert {"critic_loss", "actor_loss", "alpha", "q", "entropy"} == logs.keys()
+    assert all(np.isfinite(v) for v in logs.values())
+
+
+def test_critic_learns_a_fixed_target():
+    """Terminal transitions (discount 0): Q(s, a) must approach the reward."""
+    torch.manual_seed(0)
+    agent = SACAgent(4, 2, SMALL)
+    batch = random_batch()._replace(discount=torch.zeros(64))
+    first = agent.update(batch)["critic_loss"]
+    for _ in range(300):
+        last = agent.update(batch)["critic_loss"]
+    assert last < 0.25 * first
+
+
+def test_state_round_trips():
+    torch.manual_seed(0)
+    agent = SACAgent(4, 2, SMALL)
+    agent.update(random_batch())
+    copy = SACAgent(4, 2, SMALL)
+    copy.load_state_dict(saved_and_loaded(agent.state_dict()))
+    torch.manual_seed(1)
+    logs = agent.update(random_batch(seed=1))
+    torch.manual_seed(1)
+    assert copy.update(random_batch(seed=1)) == logs
+    obs = torch.randn(3, 4)
+    assert torch.equal(agent.act(obs, deterministic=True), copy.act(obs, deterministic=True))
+
+
+def test_sb3_subclass_keeps_separate_learning_rates():
+    model = SB3SAC("MlpPolicy", "Pendulum-v1", learning_rate=3e-4, actor_learning_rate=1e-4, critic_learning_rate=1e-3,
+                   learning_starts=20, batch_size=16, policy_kwargs=dict(net_arch=[16]), seed=0, device="cpu")
+    model.learn(60)
+    assert model.num_timesteps == 60 and model._n_updates > 0
+    assert [g["lr"] for g in model.actor.optimizer.param_groups] == [1e-4]
+    assert [g["lr"] for g in model.critic.optimizer.param_groups] == [1e-3]
+    assert [g["lr"] for g in model.ent_coef_optimizer.param_groups] == [pytest.approx(3e-4)]
