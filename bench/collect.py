@@ -32,13 +32,14 @@ def bare_frames_per_second(episodes: int = 40) -> tuple[float, float]:
     """(frames/s, CPU share stolen meanwhile) of the scripted policy in one CPU env, nothing
     recorded (env creation not timed)."""
     from maniskill_tactile.config import EnvConfig
-    from maniskill_tactile.cpu_env import configure_env_process, make_cpu_env
+    from maniskill_tactile.cpu_env import configure_env_process, freeze_process_objects, make_cpu_env
     from maniskill_tactile.episodes import episode_plan, run_episode
     from maniskill_tactile.policies import ScriptedPolicy
 
     configure_env_process()  # as a collection's simulating process does
     config = EnvConfig(objects=OBJECTS)
     env = make_cpu_env(config, obs_mode="rgb")
+    freeze_process_objects()
     policy, frames = ScriptedPolicy(env.unwrapped), 0
     start, steal = time.perf_counter(), cpu_steal()
     for i in range(episodes):

@@ -21,6 +21,13 @@ def load_preset(path: Path, folder: Path | None = None) -> dict:
     raise ValueError(f"--preset={str(path)!r} is not a preset file" + (f"; presets: {', '.join(known)}" if known else ""))
 
 
+def with_preset(config, folder: Path | None = None):
+    """`config` with the values of the preset file its `preset` option names (if any)."""
+    if config.preset is None:
+        return config
+    return apply_preset(config, load_preset(Path(config.preset), folder), f"preset {str(config.preset)!r}")
+
+
 def apply_preset(config, preset: dict, where: str = "preset"):
     """`config` with the preset's values for the options still at their defaults."""
     fields = {f.name: f for f in dataclasses.fields(config)}

@@ -13,7 +13,7 @@ import torch
 from maniskill_tactile.encoders import PretrainConfig, load_encoder, run_pretrain
 from maniskill_tactile.encoders.augment import Augmentation
 from maniskill_tactile.encoders.data import contact_state, load_frames, object_pose, relative_pose
-from maniskill_tactile.encoders.pretrain import apply_preset
+from maniskill_tactile.presets import with_preset
 
 MSTACTILE = str(Path(sys.executable).with_name("mstactile"))
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1"}
@@ -103,13 +103,13 @@ def test_bad_folders_raise_one_line(tiny, tmp_path):
 def test_preset_fills_the_options_left_at_their_defaults(tmp_path):
     preset = tmp_path / "p.json"
     preset.write_text(json.dumps(dict(data=["a", "b"], steps=7, state_weight=0.5)))
-    cfg = apply_preset(PretrainConfig(preset=preset, steps=9))
+    cfg = with_preset(PretrainConfig(preset=preset, steps=9))
     assert cfg.data == (Path("a"), Path("b")) and cfg.steps == 9 and cfg.state_weight == 0.5
     preset.write_text(json.dumps(dict(stepz=7)))
     with pytest.raises(ValueError, match="has option 'stepz'"):
-        apply_preset(PretrainConfig(preset=preset))
+        with_preset(PretrainConfig(preset=preset))
     for name in ("default.json",):  # the shipped presets name only real options
-        apply_preset(PretrainConfig(preset=Path(__file__).parents[1] / "encoders" / "presets" / name))
+        with_preset(PretrainConfig(preset=Path(__file__).parents[1] / "encoders" / "presets" / name))
 
 
 def lerobot_dataset(root: Path, features: dict, frames: list[dict]) -> Path:

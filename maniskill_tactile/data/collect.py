@@ -29,7 +29,7 @@ import torch
 from tqdm import tqdm
 
 from maniskill_tactile.config import EnvConfig, EnvOptions, check_policy_input
-from maniskill_tactile.presets import apply_preset, load_preset
+from maniskill_tactile.presets import with_preset
 from maniskill_tactile.processes import next_result
 from maniskill_tactile.policies import load_policy, policy_env_config, policy_loader
 from maniskill_tactile.data.schema import (OBJECT_POSE_KEY, SCHEMA_VERSION, TACTILE_FIELD_KEY, TASK, WRIST_KEY,
@@ -269,8 +269,7 @@ def split_into_runs(todo: list[int], workers: int, longest: int) -> list[list[in
 
 
 def run_collect(cfg: CollectConfig) -> int:
-    if cfg.preset is not None:
-        cfg = apply_preset(cfg, load_preset(cfg.preset), f"preset {str(cfg.preset)!r}")
+    cfg = with_preset(cfg)
     validate(cfg)
     todo = _prepare_output(cfg)
     from_journal = len(journaled(cfg.out))

@@ -22,6 +22,7 @@ from maniskill_tactile.encoders.data import Frames, load_frames
 from maniskill_tactile.encoders.networks import ARCHITECTURES, IMAGENET_MEAN, IMAGENET_STD, ImageEncoder
 from maniskill_tactile.encoders.objectives import OBJECTIVES, build_objectives
 from maniskill_tactile.encoders.report import probe_table, write_images, write_report
+from maniskill_tactile.presets import with_preset
 
 VALIDATION_FRAMES = 4096
 """validation losses are computed on at most this many validation frames (the first ones)"""
@@ -83,25 +84,6 @@ class PretrainConfig:
 
     def objective_weights(self) -> dict[str, float]:
         return {name: getattr(self, f"{name}_weight") for name in OBJECTIVES}
-
-
-def apply_preset(cfg: PretrainConfig) -> PretrainConfig:
-    """Preset values replace the options still at their defaults."""
-    if cfg.preset is None:
-        return cfg
-    if not cfg.preset.is_file():
-        raise ValueError(f"--preset={str(cfg.preset)!r} is not a file")
-    fields = {f.name: f for f in dataclasses.fields(PretrainConfig)}
-    changes = {}
-    for key, value in json.loads(cfg.preset.read_text()).items():
-        if key not in fields or key == "preset":
-            raise ValueError(f"preset {str(cfg.preset)!r} has option {key!r}; allowed: {', '.join(fields)}")
-        default = fields[key].default
-        if getattr(cfg, key) == default:
-            kind = type(default) if default is not None else Path
-            changes[key] = tuple(Path(v) for v in value) if isinstance(default, tuple) else \
-                (kind(value) if value is not None else None)
-    return dataclasses.replace(cfg, **changes)
 
 
 def validate(cfg: PretrainConfig):
@@ -238,7 +220,7 @@ def state_standardization(frames: Frames) -> tuple[torch.Tensor, torch.Tensor]:
 
 # ---------------------------------------------------------------- the run
 def run_pretrain(cfg: PretrainConfig) -> int:
-    cfg = apply_preset(cfg)
+    cfg = with_preset(cfg)
     validate(cfg)
     device = resolve_device(cfg.device)
     frames, train_prints = load_frames(list(cfg.data))

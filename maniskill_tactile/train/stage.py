@@ -19,7 +19,7 @@ from typing import Annotated
 import tyro
 
 from maniskill_tactile.config import EnvConfig, EnvOptions
-from maniskill_tactile.presets import apply_preset, load_preset
+from maniskill_tactile.presets import with_preset
 from maniskill_tactile.train.loop import LoopConfig
 from maniskill_tactile.train.mpo import MPOConfig
 from maniskill_tactile.train.policy import ALGORITHMS
@@ -81,8 +81,7 @@ class TrainConfig:
 
 def resolve(cfg: TrainConfig) -> TrainConfig:
     """The config with its preset applied, checked."""
-    if cfg.preset is not None:
-        cfg = apply_preset(cfg, load_preset(Path(cfg.preset), PRESETS), f"preset {cfg.preset!r}")
+    cfg = with_preset(cfg, PRESETS)
     if cfg.algorithm not in ALGORITHMS:
         raise ValueError(f"--algorithm={cfg.algorithm!r} is not allowed; allowed: {', '.join(ALGORITHMS)}")
     for name in ("num_envs", "replay_capacity"):
