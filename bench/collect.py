@@ -8,24 +8,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from machine import cpu_steal, stolen_share
+
 EPISODES = 100  # a small collection (10 per object); start-up (~10 s: imports, first render) and
 # the final merge are part of "end to end"
 OBJECTS = ("train10",)
-
-
-def cpu_steal() -> tuple[int, int]:
-    """(stolen, all) CPU time so far, in jiffies of all CPUs: the time the hypervisor gave this
-    VM's CPUs to other guests, which slows everything measured here (Linux; (0, 0) elsewhere)."""
-    try:
-        times = [int(v) for v in open("/proc/stat").readline().split()[1:9]]
-    except OSError:
-        return 0, 0
-    return times[7], sum(times)
-
-
-def stolen_share(before: tuple[int, int]) -> float:
-    stolen, total = (now - then for now, then in zip(cpu_steal(), before))
-    return stolen / total if total else 0.0
 
 
 def bare_frames_per_second(episodes: int = 40) -> tuple[float, float]:

@@ -1,33 +1,52 @@
-"""Env steps/s of TactileGrasp-v1 (tactile E, V, VK12; wrist 64/128; 1 and 2 processes) and of
-the stock PickSingleYCB-v1 with panda_wristcam at the same camera resolution.
+"""Env steps/s of TactileGrasp-v1, this tree's code beside an earlier commit's (`--before REF`,
+default the commit before the collision-model work), in the same run; and the stock
+PickSingleYCB-v1 with panda_wristcam at the same camera resolution.
 
 Our env runs the scripted grasp (so contacts and tactile are live); its figure includes the
-stability check that runs inside each episode's last step. The stock env runs random actions.
-Only env.step calls are timed; resets are not. N processes run one env each, in parallel.
+stability check that runs inside each episode's last step. Only env.step calls are timed, not
+resets. N processes run one env each, in parallel: N * steps / the slowest one's time. Each row
+is measured before, after, before, after (a fresh process each time) and the better of each
+pair kept, so both columns see the same drift of a shared VM. YCB rows need
+../shared/maniskill (or $MS_ASSET_DIR).
 """
 
+import argparse
 import json
 import multiprocessing as mp
 import os
-import platform
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
-STEPS = 300
-OURS, STOCK = "TactileGrasp-v1", "PickSingleYCB-v1"
-WARMUP = 20
-DEFAULT_OBJECTS = ("box:0.04x0.04x0.05", "cylinder:0.022x0.09", "box:0.03x0.06x0.04")  # the rows before EnvConfig
-SHARED_ASSETS = Path(__file__).resolve().parents[1].parent / "shared" / "maniskill"
+from machine import cpu_name, cpu_steal, stolen_share
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_ASSETS = REPO.parent / "shared" / "maniskill"
+BEFORE_REF = "cfb6b06"  # the last commit before the hull budget, the pad model and the contact walk
+STEPS, WARMUP = 300, 20
+# (objects, obs mode, tactile, wrist px, processes)
+ROWS = [
+    ("train10", "rgb", "VK", 64, 1),
+    ("train10", "rgb", "E", 64, 1),
+    ("train10", "state", "VK", 64, 1),
+    ("train10", "rgb", "VK", 128, 1),
+    ("train10", "rgb", "VK", 64, 2),
+    ("ycb_train10", "rgb", "VK", 64, 1),
+    ("ycb_train10", "state", "VK", 64, 1),
+]
 
 
-def _ours(tactile: str, size: int, steps: int) -> float:
+def _ours(objects: str, obs_mode: str, tactile: str, size: int) -> float:
+    """Seconds spent in env.step over STEPS scripted-grasp steps (the API both trees share)."""
     from maniskill_tactile.cpu_env import configure_env_process, make_cpu_env
     from maniskill_tactile.scripted import ScriptedGrasp
 
     configure_env_process()
-    env = make_cpu_env(obs_mode="rgb", objects=DEFAULT_OBJECTS, tactile=tactile, taxel_count=12, wrist_camera_size=size)
+    env = make_cpu_env(obs_mode=obs_mode, objects=(objects,), tactile=tactile, taxel_count=12, wrist_camera_size=size)
     base, policy, timed, done, seed = env.unwrapped, None, 0.0, True, 0
-    for i in range(WARMUP + steps):
+    for i in range(WARMUP + STEPS):
         if done:
             env.reset(seed=seed)
             seed += 1
@@ -42,7 +61,7 @@ def _ours(tactile: str, size: int, steps: int) -> float:
     return timed
 
 
-def _stock(size: int, steps: int) -> float:
+def _stock(size: int) -> float:
     import gymnasium as gym
     import mani_skill.envs  # noqa: F401
     import torch
@@ -52,7 +71,7 @@ def _stock(size: int, steps: int) -> float:
                    sim_backend="physx_cpu", render_backend="cpu", sensor_configs=dict(width=size, height=size))
     env.reset(seed=0)
     timed = 0.0
-    for i in range(WARMUP + steps):
+    for i in range(WARMUP + STEPS):
         action = torch.as_tensor(env.action_space.sample())
         start = time.perf_counter()
         _, _, terminated, truncated, _ = env.step(action)
@@ -64,70 +83,65 @@ def _stock(size: int, steps: int) -> float:
     return timed
 
 
-def _worker(args):
-    kind, tactile, size, steps, barrier = args
-    barrier.wait()
-    start = time.perf_counter()
-    timed = _ours(tactile, size, steps) if kind == "ours" else _stock(size, steps)
-    return timed, time.perf_counter() - start
+def _timed(row: tuple) -> float:
+    objects, obs_mode, tactile, size = row
+    return _stock(size) if objects == "stock" else _ours(objects, obs_mode, tactile, size)
 
 
-def steps_per_second(kind: str, tactile: str | None, size: int, processes: int) -> float:
-    """Total env steps/s. One process: steps / stepping time. N processes: N * steps / the
-    slowest process's stepping time (they run side by side on the same cores)."""
+def measure(row: tuple) -> float:
+    """Total steps/s of one row, in this process's tree (what `--measure` runs)."""
+    *spec, processes = row
     if processes == 1:
-        timed = _ours(tactile, size, STEPS) if kind == "ours" else _stock(size, STEPS)
-        return STEPS / timed
-    ctx = mp.get_context("forkserver")
-    with ctx.Manager() as manager:
-        barrier = manager.Barrier(processes)
-        with ctx.Pool(processes) as pool:
-            results = pool.map(_worker, [(kind, tactile, size, STEPS, barrier)] * processes)
-    return processes * STEPS / max(timed for timed, _ in results)
+        return STEPS / _timed(tuple(spec))
+    with mp.get_context("spawn").Pool(processes) as pool:
+        times = pool.map(_timed, [tuple(spec)] * processes)
+    return processes * STEPS / max(times)
 
 
-def main():
+def measure_in(tree: Path, row: tuple) -> float:
+    """steps/s of `row` with the package of `tree`, in a fresh process."""
+    env = dict(os.environ, PYTHONPATH=str(tree), HF_HUB_OFFLINE="1")
+    result = subprocess.run([sys.executable, __file__, "--measure", json.dumps(row)], env=env, cwd=tree,
+                            capture_output=True, text=True, check=True)
+    return float(result.stdout.strip().splitlines()[-1])
+
+
+def main(before_ref: str):
     os.environ.setdefault("MS_ASSET_DIR", str(SHARED_ASSETS))
-    stock_available = (Path(os.environ["MS_ASSET_DIR"]) / "data/assets/mani_skill2_ycb").is_dir()
-    rows = []
-    for size in (64, 128):
-        for processes in (1, 2):
-            for tactile in ("E", "V", "VK"):
-                rows.append(dict(env=OURS, tactile=tactile, wrist=size, processes=processes,
-                                 steps_per_s=steps_per_second("ours", tactile, size, processes)))
-                print(f"{OURS} {tactile:>2} wrist {size:>3} x{processes}: {rows[-1]['steps_per_s']:6.1f} steps/s",
-                      flush=True)
-            if stock_available:
-                rows.append(dict(env=STOCK, tactile="-", wrist=size, processes=processes,
-                                 steps_per_s=steps_per_second("stock", None, size, processes)))
-                print(f"{STOCK} (stock)  {size:>3} x{processes}: {rows[-1]['steps_per_s']:6.1f} steps/s", flush=True)
-
-    def rate(env, tactile, size, processes):
-        key = (env, tactile, size, processes)
-        return next(r["steps_per_s"] for r in rows if (r["env"], r["tactile"], r["wrist"], r["processes"]) == key)
-
-    print("\nratios (targets on the 2-core machine)")
-    ratios = {}
-    for size in (64, 128):
-        vk = rate(OURS, "VK", size, 1)
-        ratios[f"VK/E time per step, wrist {size}"] = rate(OURS, "E", size, 1) / vk
-        ratios[f"2 processes / 1, VK wrist {size}"] = rate(OURS, "VK", size, 2) / vk
-        if stock_available:
-            ratios[f"VK / stock steps/s, wrist {size}"] = vk / rate(STOCK, "-", size, 1)
-    targets = {"VK/E": "<= 1.15", "stock": ">= 2.0", "processes": "(reported)"}
-    for name, value in ratios.items():
-        target = next(t for key, t in targets.items() if key in name)
-        print(f"  {name}: {value:.2f}  target {target}")
-    single_64 = rate("TactileGrasp-v1", "VK", 64, 1)
-    print(f"  VK wrist 64 single process: {single_64:.1f} steps/s  target >= 60")
-    if not stock_available:
-        print("  (stock PickSingleYCB-v1 skipped: no YCB assets at $MS_ASSET_DIR)")
+    ycb = (Path(os.environ["MS_ASSET_DIR"]) / "data/assets/mani_skill2_ycb").is_dir()
+    rows = [r for r in ROWS if ycb or not r[0].startswith("ycb")]
+    steal, results = cpu_steal(), []
+    with tempfile.TemporaryDirectory() as folder:
+        before = Path(folder) / "before"
+        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(before), before_ref],
+                       check=True, capture_output=True)
+        try:
+            for row in rows:
+                pairs = [(measure_in(before, row), measure_in(REPO, row)) for _ in range(2)]
+                old, new = max(p[0] for p in pairs), max(p[1] for p in pairs)
+                results.append(dict(objects=row[0], obs_mode=row[1], tactile=row[2], wrist=row[3], processes=row[4],
+                                    before=old, after=new, ratio=new / old))
+                print(f"{row[0]:12s} {row[1]:5s} {row[2]:2s} {row[3]:3d}px x{row[4]}: before {old:6.1f}  "
+                      f"after {new:6.1f} steps/s  ({new / old:.2f}x)", flush=True)
+        finally:
+            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(before)], check=False)
+    stock = measure_in(REPO, ("stock", "rgb", "-", 64, 1)) if ycb else None
+    if stock:
+        print(f"PickSingleYCB-v1 + panda_wristcam (stock, random actions) 64 px: {stock:.1f} steps/s")
+    share = stolen_share(steal)
+    print(f"machine: {cpu_name()}, {os.cpu_count()} CPUs; CPU steal during the run {share:.1%}; before = {before_ref}")
     out = Path(__file__).parent / "results" / "env_step.json"
-    out.parent.mkdir(exist_ok=True)
-    machine = f"{platform.node()} {os.cpu_count()} cores, {platform.processor() or platform.machine()}"
-    out.write_text(json.dumps(dict(machine=machine, rows=rows, ratios=ratios), indent=2))
+    out.write_text(json.dumps(dict(date=time.strftime("%Y-%m-%d"), machine=cpu_name(), cpus=os.cpu_count(),
+                                   cpu_steal=share, before=before_ref, rows=results, stock_64=stock), indent=1) + "\n")
     print(f"wrote {out}")
 
 
 if __name__ == "__main__":
-    main()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--before", default=BEFORE_REF, help="git ref of the 'before' column")
+    parser.add_argument("--measure", help=argparse.SUPPRESS)  # internal: one row in this tree
+    args = parser.parse_args()
+    if args.measure:
+        print(measure(tuple(json.loads(args.measure))))
+    else:
+        main(args.before)

@@ -20,7 +20,7 @@ import numpy as np
 
 RESULTS = Path(__file__).parent / "results" / "learning"
 RUNS = {"sac_demos": [], "sac_no_demos": ["--demo-episodes", "0"]}
-BASELINE = "scripted:0.025"  # the pretraining data's policy (encoders/README.md)
+BASELINE = "scripted:0.043"  # the pretraining data's policy (encoders/README.md)
 
 
 def finished(run: Path, steps: int) -> bool:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from machine import cpu_steal, stolen_share
 
 from maniskill_tactile.config import EnvConfig
 
@@ -118,11 +119,6 @@ def encoder_share(steps: int = 100) -> tuple[float, float]:
     return elapsed / steps * 1000, spent[0] / elapsed
 
 
-def cpu_steal() -> tuple[int, int]:
-    times = [int(v) for v in open("/proc/stat").readline().split()[1:9]]
-    return times[7], sum(times)
-
-
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1500, help="timed env steps per measurement")
@@ -138,16 +134,17 @@ def main():
     mpo, mpo_updates = loop_steps_per_second("mpo", args.steps)
     sb3 = sb3_steps_per_second(args.steps)
     step_ms, share = encoder_share()
-    stolen, total = (now - then for now, then in zip(cpu_steal(), steal_before))
+    stolen = stolen_share(steal_before)
     results = dict(bare_env_steps_per_s=bare, sac_env_steps_per_s=sac, sac_updates_per_s=sac_updates,
                    mpo_env_steps_per_s=mpo, mpo_updates_per_s=mpo_updates, sb3_sac_env_steps_per_s=sb3,
-                   ours_over_sb3=sac / sb3, image_step_ms=step_ms, encoder_share=share, cpu_steal=stolen / total)
+                   ours_over_sb3=sac / sb3, image_step_ms=step_ms, encoder_share=share,
+                   cpu_steal=stolen)
     print(f"bare training envs (2 processes, random actions): {bare:.1f} env steps/s")
     print(f"our SAC, 1 update/step: {sac:.1f} env steps/s ({sac_updates:.1f} updates/s)  target >= 50")
     print(f"our MPO, 1 update/step: {mpo:.1f} env steps/s ({mpo_updates:.1f} updates/s)")
     print(f"SB3 SAC, 1 update/step, one env: {sb3:.1f} env steps/s; ours / SB3 = {sac / sb3:.2f}  target >= 1.7")
     print(f"image mode (64 px conv encoder): {step_ms:.1f} ms per env step, {share:.0%} of it in the encoder")
-    print(f"CPU steal meanwhile: {stolen / total:.0%}")
+    print(f"CPU steal meanwhile: {stolen:.0%}")
     out = Path(__file__).parent / "results" / "train.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(results, indent=1))

@@ -19,6 +19,10 @@ import tyro
 from maniskill_tactile.tactile import TactileRange, TactileSpec
 
 
+DEFAULT_MAX_HULLS = 32  # bench/collision_models.py: the grasp outcomes of the source hulls
+FINGER_COLLISIONS = ("taxels", "pad")
+DEFAULT_FINGER_COLLISION = "pad"  # bench/collision_models.py: same success or better, no force spikes
+
 _checks_deferred = contextvars.ContextVar("checks_deferred", default=False)
 
 
@@ -125,6 +129,13 @@ class EnvConfig(Checked):
     """new ambient level, light directions, tints and intensities every episode"""
     robot_init_qpos_noise: float = 0.02
     """radians: std of the initial arm joints around the rest pose"""
+    finger_collision: str = DEFAULT_FINGER_COLLISION
+    """the fingertips' shapes for the physics: 'taxels' (the 45 cuboids + 5 spheres, the paper's
+    model) or 'pad' (one box, their convex hull: the same surface, faster); the taxel field is
+    computed the same way from either"""
+    object_max_hulls: int | None = DEFAULT_MAX_HULLS
+    """most convex collision parts an object keeps (more are merged, its mass kept; PhysX's time
+    grows with the parts in contact); None: the source's parts as they are"""
     stability_check: StabilityCheckConfig = field(default_factory=StabilityCheckConfig)
     """the episode-end stability check"""
 
@@ -141,6 +152,11 @@ class EnvConfig(Checked):
         self.tactile_spec  # noqa: B018  (parses the mode and K: a bad one raises here)
         for name in ("frame_stack", "wrist_camera_size", "outside_camera_size", "episode_steps"):
             _check_positive_int(name, getattr(self, name))
+        if self.finger_collision not in FINGER_COLLISIONS:
+            raise ValueError(f"finger_collision={self.finger_collision!r} is not allowed; "
+                             f"allowed: {', '.join(FINGER_COLLISIONS)}")
+        if self.object_max_hulls is not None:
+            _check_positive_int("object_max_hulls", self.object_max_hulls)
         for name in ("visual_noise_offset", "visual_noise_ou_std", "robot_init_qpos_noise"):
             _check_non_negative(name, getattr(self, name))
         ids = expand_objects(self.objects)

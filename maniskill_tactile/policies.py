@@ -9,6 +9,7 @@ import torch
 
 from maniskill_tactile.envs.tactile_grasp import TactileGraspEnv
 from maniskill_tactile.scripted import ScriptedGrasp
+from maniskill_tactile.train.policy import POLICY_FILE
 
 
 class Policy(Protocol):
@@ -55,7 +56,6 @@ class ScriptedPolicy:
 # LeRobot checkpoint's pretrained_model folder, maniskill_tactile.lerobot_policy). Each prefix maps to
 # a function of (argument, env) -> Policy; `policy_loader` checks the spec before any env exists.
 TRAINED_POLICY_MODULE = "maniskill_tactile.train.policy"
-CHECKPOINT_FILE = "policy.json"
 
 
 def _scripted(argument: str | None):
@@ -120,7 +120,7 @@ def checkpoint_record(folder: str | None) -> dict:
     import json
     from pathlib import Path
 
-    path = Path(folder or "") / CHECKPOINT_FILE
+    path = Path(folder or "") / POLICY_FILE
     if not folder or not path.is_file():
         raise ValueError(f"policy 'checkpoint:{folder or ''}' is not allowed; {str(path)!r} does not exist")
     try:
@@ -129,7 +129,7 @@ def checkpoint_record(folder: str | None) -> dict:
         raise ValueError(f"{str(path)!r} is not valid JSON: {exc}") from None
     missing = [key for key in ("algorithm", "env", "train_objects") if key not in record]
     if missing:
-        raise ValueError(f"{str(path)!r} lacks the key {missing[0]!r}; a trained policy's {CHECKPOINT_FILE} "
+        raise ValueError(f"{str(path)!r} lacks the key {missing[0]!r}; a trained policy's {POLICY_FILE} "
                          "has algorithm, env, encoder and train_objects")
     return record
 

@@ -2,8 +2,6 @@
 
 import xml.etree.ElementTree as ET
 
-import sapien
-
 from maniskill_tactile.robot.tactile_panda import generated_urdf_path
 
 
@@ -15,12 +13,3 @@ def test_urdf_has_taxel_fingers_and_box_camera_mount():
         assert geometries.count("box") == 45 and geometries.count("sphere") == 5
     camera_visual = links["camera_link"].find("visual/geometry")[0]
     assert camera_visual.tag == "box"
-
-
-def test_loaded_fingers_carry_50_collision_shapes(box_env):
-    robot = box_env.unwrapped.agent.robot
-    for name in ("panda_leftfinger", "panda_rightfinger"):
-        body = robot.links_map[name]._objs[0].entity.find_component_by_type(sapien.physx.PhysxArticulationLinkComponent)
-        shapes = body.collision_shapes
-        assert len(shapes) == 50
-        assert sum(isinstance(s, sapien.physx.PhysxCollisionShapeSphere) for s in shapes) == 5

@@ -38,6 +38,7 @@ from maniskill_tactile.data.shards import (CONFIG_FILE, EPISODES_FILE, VIDEO_CRF
                                            journal_path, journaled, load_from_journal, merge_shards, save_to_journal)
 from maniskill_tactile.episodes import episode_plan, run_episode
 from maniskill_tactile.tactile import TactileSpec, TouchState
+from maniskill_tactile.records import first_difference
 
 
 
@@ -235,9 +236,9 @@ def _prepare_output(cfg: CollectConfig) -> list[int]:
             raise ValueError(f"--resume: {str(cfg.out)!r} was collected with dataset schema "
                              f"{recorded.get('schema_version', 1)}, this version writes schema {SCHEMA_VERSION}; "
                              "collect into a new folder")
-        changed = sorted(k for k in set(recorded) | set(requested) if recorded.get(k) != requested.get(k))
+        changed = first_difference(recorded, requested)
         if changed:
-            raise ValueError(f"--resume: option {changed[0]!r} differs from the collection in {str(cfg.out)!r}")
+            raise ValueError(f"--resume: option {changed!r} differs from the collection in {str(cfg.out)!r}")
         if (cfg.out / "meta" / "info.json").is_file():
             have = sum(1 for _ in open(cfg.out / "meta" / EPISODES_FILE))
             raise ValueError(f"--resume: {str(cfg.out)!r} is already a finished dataset of {have} episodes")

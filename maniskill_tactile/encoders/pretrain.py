@@ -23,6 +23,7 @@ from maniskill_tactile.encoders.networks import ARCHITECTURES, IMAGENET_MEAN, IM
 from maniskill_tactile.encoders.objectives import OBJECTIVES, build_objectives
 from maniskill_tactile.encoders.report import probe_table, write_images, write_report
 from maniskill_tactile.presets import with_preset
+from maniskill_tactile.records import first_difference
 
 VALIDATION_FRAMES = 4096
 """validation losses are computed on at most this many validation frames (the first ones)"""
@@ -47,13 +48,13 @@ class PretrainConfig:
     """size of the embedding"""
     resnet_weights: Path | None = None
     """resnet18: a local torchvision ResNet-18 state-dict file to start from (default: random init)"""
-    reconstruction_weight: float = 0.0
-    """weight of the autoencoder objective (0 = off)"""
-    state_weight: float = 1.0
+    reconstruction_weight: float = 1.0
+    """weight of the autoencoder objective (0 = off; the default: encoders/README.md says why)"""
+    state_weight: float = 0.0
     """weight of the privileged-state objective: object position + orientation in the TCP frame (0 = off)"""
     contrastive_weight: float = 0.0
     """weight of the ATC/CURL contrastive objective over augmented views and nearby steps (0 = off)"""
-    contact_weight: float = 1.0
+    contact_weight: float = 0.0
     """weight of the per-finger tactile contact prediction (0 = off)"""
     contrastive_offset: int = 3
     """contrastive positives are 1..this many steps later in the same episode"""
@@ -127,9 +128,10 @@ def prepare_out(cfg: PretrainConfig):
         if not (out / ckpt.TRAIN_STATE_FILE).is_file():
             raise ValueError(f"--resume: {str(out)!r} holds no training state ({ckpt.TRAIN_STATE_FILE})")
         saved = json.loads((out / "config.json").read_text())
-        for key in ("data", "architecture", "embedding_dim", "seed", *(f"{n}_weight" for n in OBJECTIVES)):
-            if saved[key] != json.loads(json.dumps(getattr(cfg, key), default=str)):
-                raise ValueError(f"--resume: option {key!r} differs from the run in {str(out)!r} ({saved[key]!r})")
+        keys = ("data", "architecture", "embedding_dim", "seed", *(f"{n}_weight" for n in OBJECTIVES))
+        changed = first_difference({k: saved[k] for k in keys}, {k: getattr(cfg, k) for k in keys})
+        if changed:
+            raise ValueError(f"--resume: option {changed!r} differs from the run in {str(out)!r} ({saved[changed]!r})")
         return
     if out.exists() and any(out.iterdir()):
         if not cfg.overwrite:

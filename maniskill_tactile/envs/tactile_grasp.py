@@ -23,6 +23,7 @@ from maniskill_tactile.envs.visual_noise import PoseNoise
 from maniskill_tactile.kinematics import ArmIK
 from maniskill_tactile.objects import ObjectSpec, resolve_object
 from maniskill_tactile.objects.geometry import ObjectGeometry, object_geometry
+from maniskill_tactile.objects.hulls import with_hull_budget
 from maniskill_tactile.randomization import (
     DEFAULT_LIGHTING,
     TEXTURE_FAMILIES,
@@ -32,7 +33,7 @@ from maniskill_tactile.randomization import (
     random_lighting,
     texture_images,
 )
-from maniskill_tactile.robot.tactile_panda import REST_QPOS, ROBOT_BASE_POSE, PandaTactile
+from maniskill_tactile.robot.tactile_panda import FINGER_COLLISION_ROBOTS, REST_QPOS, ROBOT_BASE_POSE, PandaTactile
 from maniskill_tactile.robot.taxels import sensing_points
 from maniskill_tactile.tactile import TouchState, tactile_field
 
@@ -47,7 +48,8 @@ CONTACT_OFFSET = 2e-3  # m (ManiSkill's default: 2e-2)
 class TactileGraspEnv(BaseEnv):
     """
     **Task Description:**
-    A Panda with tactile fingertips (45 cuboid + 5 sphere taxels per finger) reaches a tabletop
+    A Panda with tactile fingertips (45 cuboid + 5 sphere taxels per finger; for the physics one
+    box, their convex hull, unless `finger_collision="taxels"`) reaches a tabletop
     object and grasps it with its 2-finger antipodal gripper, seen through a wrist camera.
     Actions are 7 absolute arm joint positions + the gripper width (m), at 20 Hz. After
     `episode_steps` steps a stability check keeps the commanded gripper width, lifts the hand
@@ -74,14 +76,14 @@ class TactileGraspEnv(BaseEnv):
       1000 x t_inhand / t_total of that part.
     """
 
-    SUPPORTED_ROBOTS = ["panda_tactile"]
+    SUPPORTED_ROBOTS = list(FINGER_COLLISION_ROBOTS.values())
     agent: PandaTactile
 
     def __init__(
         self,
         *args,
         config: EnvConfig | None = None,
-        robot_uids: str = "panda_tactile",
+        robot_uids: str | None = None,
         num_envs: int = 1,
         reconfiguration_freq: int | None = None,
         render_backend: str | None = None,
@@ -96,6 +98,7 @@ class TactileGraspEnv(BaseEnv):
             config = config.replace(**task_options)
         self.config = config
         cfg = self.config
+        robot_uids = robot_uids or FINGER_COLLISION_ROBOTS[cfg.finger_collision]
         self.tactile_spec = cfg.tactile_spec
         self.object_specs: list[ObjectSpec] = [resolve_object(o) for o in cfg.object_ids]
         self.textures = cfg.texture_folder and texture_images(cfg.texture_folder)
@@ -158,7 +161,8 @@ class TactileGraspEnv(BaseEnv):
         self.object_index = torch.as_tensor(index.copy(), device=self.device, dtype=torch.long)
         parts = []
         for i, k in enumerate(self.object_index.tolist()):
-            parts.append(_build_object(self.scene, self.object_specs[k], scene_idx=i, name=f"object-{i}"))
+            spec = with_hull_budget(self.object_specs[k], self.config.object_max_hulls)
+            parts.append(_build_object(self.scene, spec, scene_idx=i, name=f"object-{i}"))
             self.remove_from_state_dict_registry(parts[-1])
         self.obj = Actor.merge(parts, name="object")
         self.add_to_state_dict_registry(self.obj)

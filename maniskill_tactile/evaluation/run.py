@@ -20,7 +20,8 @@ from maniskill_tactile.evaluation.plan import (EpisodeJob, ObjectSet, check_held
                                                object_sets, set_role)
 from maniskill_tactile.evaluation.report import PLOTS, build_results, write_report
 from maniskill_tactile.evaluation.workers import run_jobs
-from maniskill_tactile.policies import CHECKPOINT_FILE, policy_env_config, policy_loader, policy_train_objects
+from maniskill_tactile.policies import policy_env_config, policy_loader, policy_train_objects
+from maniskill_tactile.train.policy import POLICY_FILE
 
 PROTOCOLS_DIR = Path(__file__).resolve().parents[2] / "eval" / "protocols"
 PROTOCOL_FIELDS = ("sets", "episodes_per_object", "seeds")
@@ -104,7 +105,7 @@ def _env_config(cfg: EvaluateConfig, objects: list[str]) -> EnvConfig:
     changed = [k for k in given if given[k] != defaults[k]]
     if changed:
         raise ValueError(f"--{changed[0].replace('_', '-')} is not allowed with a checkpoint policy; its env options "
-                         f"are its training's ({CHECKPOINT_FILE})")
+                         f"are its training's ({POLICY_FILE})")
     return trained.replace(objects=tuple(objects))
 
 

@@ -12,7 +12,9 @@ import numpy as np
 import sapien
 import tyro
 
+from maniskill_tactile.config import DEFAULT_MAX_HULLS
 from maniskill_tactile.objects.geometry import object_geometry
+from maniskill_tactile.objects.hulls import with_hull_budget
 from maniskill_tactile.objects.sources import resolve_object
 from maniskill_tactile.objects.splits import (
     check_split,
@@ -22,7 +24,7 @@ from maniskill_tactile.objects.splits import (
     split_names,
     splits_dir,
 )
-from maniskill_tactile.objects.spec import ObjectSpec
+from maniskill_tactile.objects.spec import ObjectSpec, convex_parts
 
 SplitName = Annotated[str, tyro.conf.Positional, tyro.conf.arg(
     metavar="SPLIT", help="split name, e.g. train10, train100, heldout, ycb_train10, ycb_heldout")]
@@ -35,7 +37,8 @@ SplitOrObject = Annotated[str, tyro.conf.Positional, tyro.conf.arg(
 
 @dataclass
 class ListSplit:
-    """Print the object ids of a split, each with its mass (kg) and scale."""
+    """Print the object ids of a split, each with its mass (kg), scale and convex collision parts
+    (and how many the env's default hull budget keeps)."""
 
     split: SplitName
 
@@ -77,7 +80,9 @@ def run_list(cfg: ListSplit) -> int:
     for object_id in split.objects:
         try:
             spec = resolve_object(object_id)
-            print(f"{object_id}\t{spec.mass:.3f} kg\tscale {spec.scale[0]:.3g}")
+            hulls, used = len(convex_parts(spec.collision_path)), with_hull_budget(spec, DEFAULT_MAX_HULLS).collision_path
+            print(f"{object_id}\t{spec.mass:.3f} kg\tscale {spec.scale[0]:.3g}\t{hulls} hulls"
+                  f"{f' ({len(convex_parts(used))} used)' if used != spec.collision_path else ''}")
         except ValueError as exc:  # a YCB id without the download: still listed
             print(f"{object_id}\t? ({exc})")
     print(f"# {split.name}: {len(split.objects)} objects from {split.source} (seed {split.seed})")

@@ -52,9 +52,9 @@ def check_solid(mesh: trimesh.Trimesh, path: Path):
         raise ValueError(f"object mesh file {str(path)!r} is flat: its vertices lie in a plane, it has no volume")
 
 
-def collision_volume(path: Path) -> float:
-    """Summed volume (m^3, unscaled) of the convex parts SAPIEN builds from a collision file:
-    one hull per "o" group of an .obj, per connected component of a .ply, else of the mesh."""
+def convex_parts(path: Path) -> list[np.ndarray]:
+    """The vertices (unscaled) of each convex part SAPIEN builds from a collision file: one hull
+    per "o" group of an .obj, per connected component of a .ply, else of the whole mesh."""
     if path.suffix.lower() == ".obj":
         vertices, groups = [], [[]]
         for line in path.read_text().splitlines():
@@ -65,18 +65,23 @@ def collision_volume(path: Path) -> float:
             elif line.startswith("f "):
                 groups[-1] += [int(v.split("/")[0]) for v in line.split()[1:]]
         vertices = np.asarray(vertices)
-        parts = [vertices[[i - 1 if i > 0 else len(vertices) + i for i in group]] for group in groups if group]
-    else:
-        mesh = trimesh.load(path, force="mesh")
-        pieces = mesh.split(only_watertight=False) if path.suffix.lower() == ".ply" else [mesh]
-        parts = [piece.vertices for piece in pieces]
-    volume = 0.0
-    for part in parts:
-        try:
-            volume += ConvexHull(part).volume
-        except QhullError:  # a flat part has no volume
-            pass
-    return volume
+        return [vertices[[i - 1 if i > 0 else len(vertices) + i for i in group]] for group in groups if group]
+    mesh = trimesh.load(path, force="mesh")
+    pieces = mesh.split(only_watertight=False) if path.suffix.lower() == ".ply" else [mesh]
+    return [np.asarray(piece.vertices) for piece in pieces]
+
+
+def hull_volume(points: np.ndarray) -> float:
+    """Volume of the convex hull of `points` (0 for a flat or degenerate set)."""
+    try:
+        return ConvexHull(points).volume
+    except QhullError:  # a flat part has no volume
+        return 0.0
+
+
+def collision_volume(path: Path) -> float:
+    """Summed volume (m^3, unscaled) of the convex parts of a collision file."""
+    return sum(hull_volume(part) for part in convex_parts(path))
 
 
 def write_once(path: Path, mesh: trimesh.Trimesh) -> Path:

@@ -23,9 +23,9 @@ from maniskill_tactile.encoders.pretrain import PretrainConfig, run_pretrain
 from maniskill_tactile.evaluation import EvaluateConfig, run_evaluate
 from maniskill_tactile.evaluation.run import JOURNAL_FILE, prepare
 from maniskill_tactile.pipeline.plan import TrainRun
-from maniskill_tactile.policies import CHECKPOINT_FILE
+from maniskill_tactile.records import first_difference
+from maniskill_tactile.train.policy import POLICY_FILE
 from maniskill_tactile.train.stage import POLICY_FOLDER, RUN_FILE, TrainConfig, run_train
-from maniskill_tactile.train.stage import _first_difference  # the dotted name of the first differing option
 
 CHECKPOINT = "checkpoint.pt"
 RESULTS = "results.json"
@@ -68,7 +68,7 @@ def pretrain_step(cfg: PretrainConfig, name: str) -> dict:
 def train_step(cfg: TrainConfig, name: str) -> dict:
     started = time.perf_counter()
     done = trained_steps(cfg.out)
-    if done is not None and done >= cfg.loop.total_steps and (cfg.out / POLICY_FOLDER / CHECKPOINT_FILE).is_file():
+    if done is not None and done >= cfg.loop.total_steps and (cfg.out / POLICY_FOLDER / POLICY_FILE).is_file():
         _check_same(cfg.out / RUN_FILE, cfg.record(), name)
         return _record(name, "skipped", started)
     resume = dict(loop=dataclasses.replace(cfg.loop, resume=True))
@@ -120,11 +120,11 @@ def _continue_or_restart(cfg, resumable: bool, resume: dict, restart: dict):
 
 
 def _check_same(path: Path, requested: dict, name: str) -> None:
-    _check_same_dict(json.loads(path.read_text()), json.loads(json.dumps(requested, default=str)), name, path.parent)
+    _check_same_dict(json.loads(path.read_text()), requested, name, path.parent)
 
 
 def _check_same_dict(recorded: dict, requested: dict, name: str, where: Path) -> None:
-    changed = _first_difference(recorded, requested)
+    changed = first_difference(recorded, requested)
     if changed:
         raise ValueError(f"step {name}: {str(where)!r} was made with another {changed!r} than this run asks for; "
                          "give another --out (or delete that folder)")

@@ -2,7 +2,9 @@
 
 The URDF is generated from ManiSkill's own `panda_v3.urdf` (the `panda_wristcam` robot):
 - each finger's collision shapes become the 45 cuboids + 5 spheres of
-  :mod:`maniskill_tactile.robot.taxels`;
+  :mod:`maniskill_tactile.robot.taxels` (`panda_tactile`), or the one box that is their convex
+  hull (`panda_tactile_pad`: the same outer surface, one shape for PhysX; the taxel field is
+  computed from the net finger force and the sensing points either way);
 - the camera mount's 425k-triangle RealSense visual mesh becomes a box of the same size, and the
   arm's visual meshes (~140k triangles) are decimated to a fifth: software rendering costs
   about linearly in triangles, so the wrist camera renders several times faster.
@@ -31,7 +33,7 @@ from mani_skill.agents.registration import register_agent
 from mani_skill.agents.robots.panda.panda import Panda
 
 from maniskill_tactile.paths import cache_dir
-from maniskill_tactile.robot.taxels import left_finger_taxels, mirror_to_right
+from maniskill_tactile.robot.taxels import Taxel, left_finger_taxels, mirror_to_right, pad_box
 
 STOCK_URDF = Path(PACKAGE_ASSET_DIR) / "robots/panda/panda_v3.urdf"
 MAX_GRIPPER_WIDTH = 0.08
@@ -75,8 +77,17 @@ def light_visual_mesh(path: Path) -> Path:
     return out
 
 
-def build_urdf_text() -> str:
-    """The tactile Panda's URDF, with absolute mesh paths."""
+def finger_collision_shapes(finger_collision: str) -> list[Taxel]:
+    """The left finger's collision shapes: the 50 taxels, or the one pad box around them."""
+    if finger_collision == "taxels":
+        return left_finger_taxels()
+    centre, half_size = pad_box()
+    return [Taxel("box", centre, half_size, 0.0, centre)]
+
+
+def build_urdf_text(finger_collision: str) -> str:
+    """The tactile Panda's URDF with absolute mesh paths; `finger_collision` is one of
+    FINGER_COLLISION_ROBOTS."""
     root = ET.parse(STOCK_URDF).getroot()
     for mesh in root.iter("mesh"):
         mesh.set("filename", str(STOCK_URDF.parent / mesh.get("filename")))
@@ -85,13 +96,13 @@ def build_urdf_text() -> str:
         if mesh is not None and mesh.get("filename").endswith(".glb"):
             mesh.set("filename", str(light_visual_mesh(Path(mesh.get("filename")))))
     links = {link.get("name"): link for link in root.iter("link")}
-    taxels = left_finger_taxels()
+    shapes = finger_collision_shapes(finger_collision)
     for name, mirror in (("panda_leftfinger", False), ("panda_rightfinger", True)):
         link = links[name]
         for collision in link.findall("collision"):
             link.remove(collision)
-        for taxel in taxels:
-            link.append(_taxel_collision(taxel, mirror))
+        for shape in shapes:
+            link.append(_taxel_collision(shape, mirror))
     camera = links["camera_link"]
     visual = camera.find("visual")
     box_collision = camera.find("collision")
@@ -103,10 +114,10 @@ def build_urdf_text() -> str:
 
 
 @functools.cache
-def generated_urdf_path() -> Path:
+def generated_urdf_path(finger_collision: str = "taxels") -> Path:
     """Write the URDF (and the stock SRDF beside it) into the cache folder once per content hash,
     the first time a process loads the robot (not on import); return its path."""
-    text = build_urdf_text()
+    text = build_urdf_text(finger_collision)
     digest = hashlib.sha256(text.encode()).hexdigest()[:12]
     path = cache_dir("robots") / f"panda_tactile_{digest}.urdf"
     if not path.exists():
@@ -133,11 +144,12 @@ class PandaTactile(Panda):
     """Panda + wrist-camera mount + tactile fingertips. Action: 7 arm joint positions + gripper width."""
 
     uid = "panda_tactile"
+    finger_collision = "taxels"
     keyframes = dict()
 
     @property
     def urdf_path(self) -> str:  # ManiSkill reads it when it loads the robot
-        return str(generated_urdf_path())
+        return str(generated_urdf_path(self.finger_collision))
 
     @property
     def _sensor_configs(self):
@@ -165,3 +177,14 @@ class PandaTactile(Panda):
             mimic={"panda_finger_joint2": {"joint": "panda_finger_joint1"}},
         )
         return dict(pd_joint_pos=dict(arm=arm, gripper=gripper))
+
+
+@register_agent()
+class PandaTactilePad(PandaTactile):
+    """The same robot, each fingertip's collision one box (the convex hull of its taxels)."""
+
+    uid = "panda_tactile_pad"
+    finger_collision = "pad"
+
+
+FINGER_COLLISION_ROBOTS = {"taxels": PandaTactile.uid, "pad": PandaTactilePad.uid}

@@ -5,10 +5,10 @@ image (y -> -y), exactly as in the Panda URDF. In that frame the rubber tip of t
 is the box x in [-8.75, 8.75] mm, y in [0, 15.2] mm, z in [36, 54.5] mm; its inner face (the
 one that touches the other finger) is the plane y = 0 and the TCP sits at z = 45 mm.
 
-Every taxel is a real PhysX collision shape (a 2 mm shell over the tip, so the fingertip's
-contact geometry is made of taxels). Each taxel also has a *sensing point* at the centre of
-its outer surface, used by :mod:`maniskill_tactile.tactile` to attribute the finger's net
-contact force to taxels.
+The taxels form a 2 mm shell over the tip; with `finger_collision="taxels"` each is a PhysX
+collision shape, by default the physics uses their convex hull, one box (`pad_box`). Each taxel
+has a *sensing point* at the centre of its outer surface, used by :mod:`maniskill_tactile.tactile`
+to attribute the finger's net contact force to taxels.
 
 Taxel ids (the order of the per-taxel field everywhere in the toolkit):
   0-14   inner pad, 3 columns (x) x 5 rows (z); id = 3 * row + col, row 0 at the tip
@@ -81,6 +81,15 @@ def left_finger_taxels() -> list[Taxel]:
         )
     assert len(taxels) == N_TAXELS
     return taxels
+
+
+def pad_box() -> tuple[np.ndarray, np.ndarray]:
+    """(centre, half size) of the box that is the convex hull of the left finger's 50 taxel
+    shapes: the shell's boxes span it and the spheres lie inside its inner tip edge."""
+    boxes = [t for t in left_finger_taxels() if t.kind == "box"]
+    lo = np.min([t.centre - t.half_size for t in boxes], axis=0)
+    hi = np.max([t.centre + t.half_size for t in boxes], axis=0)
+    return (lo + hi) / 2, (hi - lo) / 2
 
 
 def mirror_to_right(points: np.ndarray) -> np.ndarray:

@@ -20,6 +20,7 @@ import tyro
 
 from maniskill_tactile.config import EnvConfig, EnvOptions
 from maniskill_tactile.presets import with_preset
+from maniskill_tactile.records import first_difference
 from maniskill_tactile.train.loop import LoopConfig
 from maniskill_tactile.train.mpo import MPOConfig
 from maniskill_tactile.train.policy import ALGORITHMS
@@ -110,23 +111,13 @@ def prepare_out(cfg: TrainConfig):
         if not run_file.is_file():
             raise ValueError(f"--resume: {str(cfg.out)!r} holds no training run ({RUN_FILE} missing)")
         recorded, requested = json.loads(run_file.read_text()), cfg.record()
-        changed = _first_difference(recorded, requested)
+        changed = first_difference(recorded, requested)
         if changed:
             raise ValueError(f"--resume: option {changed!r} differs from the run in {str(cfg.out)!r}")
     elif cfg.out.exists() and any(cfg.out.iterdir()):
         raise ValueError(f"output folder {str(cfg.out)!r} exists; pass --resume to continue it or --overwrite to replace it")
     cfg.out.mkdir(parents=True, exist_ok=True)
     run_file.write_text(json.dumps(cfg.record(), indent=1))
-
-
-def _first_difference(a, b, prefix: str = "") -> str | None:
-    if isinstance(a, dict) and isinstance(b, dict):
-        for key in sorted(set(a) | set(b)):
-            found = _first_difference(a.get(key), b.get(key), f"{prefix}{key}.")
-            if found:
-                return found
-        return None
-    return prefix.rstrip(".") if a != b else None
 
 
 def run_train(cfg: TrainConfig) -> int:
