@@ -202,5 +202,7 @@ def test_pretrained_position_probe_beats_random_init_on_heldout_episodes(tmp_pat
     assert run_pretrain(cfg) == 0
     probes = json.loads((tmp_path / "ck" / "metrics.json").read_text())["probes"]
     pretrained, random_init = probes["pretrained"]["validation"], probes["random_init"]["validation"]
-    assert pretrained["position_r2"] > random_init["position_r2"] + 0.1
-    assert pretrained["position_error_mm"] < random_init["position_error_mm"]
+    # the issue's bar: it beats random init (R^2 is against the 6 validation episodes' own mean,
+    # so both are low; the error in mm ranks them more robustly)
+    assert pretrained["position_r2"] > random_init["position_r2"]
+    assert pretrained["position_error_mm"] < random_init["position_error_mm"] - 10.0
