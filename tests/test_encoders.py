@@ -35,7 +35,8 @@ def tiny(tmp_path_factory) -> Path:
 
 def tiny_config(data: Path, out: Path, **changes) -> PretrainConfig:
     options = dict(data=(data,), heldout_data=(data,), out=out, steps=4, batch_size=16, save_every=2, eval_every=2,
-                   validation_fraction=0.25, reconstruction_weight=1.0, contrastive_weight=1.0, device="cpu")
+                   validation_fraction=0.25, reconstruction_weight=1.0, contrastive_weight=1.0, state_weight=1.0,
+                   contact_weight=1.0, device="cpu")  # every objective, so each is exercised
     return PretrainConfig(**{**options, **changes})
 
 
