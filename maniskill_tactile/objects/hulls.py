@@ -10,6 +10,7 @@ the collision file's content and the budget, as the other preprocessing is.
 import hashlib
 import heapq
 from dataclasses import replace
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -69,9 +70,11 @@ def _hull_mesh(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return points, hull.simplices
 
 
+@lru_cache(maxsize=None)
 def with_hull_budget(spec: ObjectSpec, max_hulls: int | None) -> ObjectSpec:
     """The spec with its collision bounded to `max_hulls` parts (None: as the source gives it),
-    its density adjusted so its mass stays the same."""
+    its density adjusted so its mass stays the same. Cached per process: the env calls it at
+    every reconfiguration (each episode on CPU), and reading and hulling the parts takes 20-90 ms."""
     if max_hulls is None:
         return spec
     bounded = bounded_collision(spec.collision_path, max_hulls)
