@@ -19,7 +19,10 @@ from pathlib import Path
 import numpy as np
 
 RESULTS = Path(__file__).parent / "results" / "learning"
-RUNS = {"sac_demos": [], "sac_no_demos": ["--demo-episodes", "0"]}
+# The paper's SAC (state3 preset) with 3-step returns (the grasp reward comes at the 100th step)
+# and LayerNorm critics (RLPD's remedy for critics extrapolating past the demo data).
+AGENT = ["--sac.n-step", "3", "--sac.layer-norm"]
+RUNS = {"sac_demos": AGENT, "sac_no_demos": [*AGENT, "--demo-episodes", "0"]}
 BASELINE = "scripted:0.043"  # the pretraining data's policy (encoders/README.md)
 
 

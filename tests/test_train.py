@@ -11,8 +11,17 @@ from maniskill_tactile.cli.main import main
 from maniskill_tactile.cpu_env import make_cpu_env
 from maniskill_tactile.encoders.checkpoint import save_encoder
 from maniskill_tactile.encoders.networks import ImageEncoder
+from maniskill_tactile.encoders import load_encoder
 from maniskill_tactile.episodes import run_episode
-from maniskill_tactile.train.envs import POLICY_ACTION_HIGH, POLICY_ACTION_LOW
+from maniskill_tactile.policies import ScriptedPolicy
+from maniskill_tactile.config import EnvConfig
+from maniskill_tactile.train.envs import POLICY_ACTION_HIGH, POLICY_ACTION_LOW, BatchedTrainingEnvs, make_training_envs
+from maniskill_tactile.train.demos import fill_demonstrations
+from maniskill_tactile.train.loop import LoopConfig
+from maniskill_tactile.train.loop import train as train_loop
+from maniskill_tactile.train.observation import PolicyInput
+from maniskill_tactile.train.replay import ReplayBuffer
+from maniskill_tactile.train.sac import SACAgent, SACConfig
 from maniskill_tactile.train.policy import load_trained_policy
 from maniskill_tactile.train.stage import TrainConfig, run_train
 
@@ -94,6 +103,9 @@ def test_encoder_stays_frozen_and_the_image_path_goes_through_it(tiny_encoder, t
     (["--preset", "no_such_preset"], "--preset='no_such_preset' is not a preset file"),
     (["--encoder", "/no/encoder"], "'/no/encoder' is not an encoder checkpoint"),
     (["--num-envs", "0"], "--num-envs=0 is not allowed"),
+    (["--sim-backend", "physx_gpu"], "--sim-backend='physx_gpu' is not allowed; allowed: physx_cpu, physx_cuda"),
+    *([(["--sim-backend", "physx_cuda"], "--sim-backend=physx_cuda needs a CUDA GPU")]
+      if not torch.cuda.is_available() else []),
 ])
 def test_bad_input_exits_2_with_one_line(args, message, tmp_path, capsys):
     assert main(["train", "--out", str(tmp_path / "run"), *args]) == 2
@@ -113,4 +125,74 @@ def test_a_policy_refuses_an_env_it_was_not_trained_for(tmp_path):
     env = make_cpu_env(objects=OBJECTS, episode_steps=20, tactile="VK", obs_mode="rgb")
     with pytest.raises(ValueError, match="trained with tactile='E'; this env has tactile='VK'"):
         load_trained_policy(tmp_path / "run" / "policy", env.unwrapped)
+    env.close()
+
+
+@pytest.mark.parametrize("image", [False, True], ids=["state", "image"])
+def test_batched_envs_give_the_worker_envs_transitions(image, tiny_encoder):
+    """The GPU path's batched env (on physx_cpu: one env) and a CPU worker process: the same policy
+    inputs, rewards, ends, final observations and demo actions, through an autoreset (a demo
+    episode, then random actions)."""
+    config = EnvConfig(objects=tuple(OBJECTS), episode_steps=12, tactile="V")
+    encoder = str(tiny_encoder) if image else None
+    workers = make_training_envs(config, 1, encoder, 0.01)
+    batched = BatchedTrainingEnvs(config, 1, encoder, 0.01, sim_backend="physx_cpu")
+    rng, middle = np.random.default_rng(0), (POLICY_ACTION_LOW + POLICY_ACTION_HIGH) / 2
+    try:
+        first_worker, _ = workers.reset(seed=3)
+        first_batched, _ = batched.reset(seed=3)
+        np.testing.assert_array_equal(first_worker, first_batched)
+        ends = 0
+        for step in range(20):
+            demo = step < 12
+            action = np.stack(workers.call("demo_action")) if demo else middle + rng.uniform(-0.3, 0.3, (1, 8))
+            if demo:
+                np.testing.assert_array_equal(batched.call("demo_action"), action)
+            worker_step, batched_step = workers.step(action), batched.step(action)
+            for worker_value, batched_value in zip(worker_step[:4], batched_step[:4]):
+                np.testing.assert_array_equal(worker_value, batched_value)
+            if worker_step[2].any():
+                ends += 1
+                np.testing.assert_array_equal(np.stack(worker_step[4]["final_obs"]), batched_step[4]["final_obs"])
+                assert worker_step[4]["final_info"]["success"] == batched_step[4]["final_info"]["success"]
+        assert ends == 1
+    finally:
+        workers.close()
+        batched.close()
+
+
+def test_the_loop_trains_on_batched_envs(tmp_path):
+    config = EnvConfig(objects=tuple(OBJECTS), episode_steps=20)
+    envs = BatchedTrainingEnvs(config, 1, None, 0.01, sim_backend="physx_cpu")
+    obs_dim = envs.single_observation_space.shape[0]
+    agent = SACAgent(obs_dim, 8, SACConfig(hidden=[32, 32]))
+    replay = ReplayBuffer(obs_dim, 8, 1, 1000)
+    try:
+        counters = train_loop(envs, agent, replay, LoopConfig(total_steps=60, learning_starts=20, batch_size=16,
+                                                              checkpoint_every=60, log_every=20, progress=False),
+                              tmp_path, fill_demo=lambda buffer: fill_demonstrations(envs, buffer, 1, seed=0))
+    finally:
+        envs.close()
+    assert counters["env_steps"] == 60 and counters["episodes"] == 3 and counters["updates"] == 40
+    assert len(replay) == 60 and len(np.load(tmp_path / "demo.npz")["reward"]) == 20
+
+
+def test_the_image_memory_takes_each_env_step_once(tiny_encoder):
+    """A batched env's partial reset re-observes the other envs without a step: their memory of
+    embeddings must not take that frame twice; a reset starts it afresh."""
+    env = make_cpu_env(objects=OBJECTS, episode_steps=20, obs_mode="rgb")
+    base = env.unwrapped
+    policy_input = PolicyInput(base, load_encoder(tiny_encoder))
+    scripted = ScriptedPolicy(base)
+    obs, _ = base.reset(seed=0)
+    scripted.reset(0)
+    first = policy_input(obs)
+    for _ in range(3):
+        obs = base.step(scripted.act(None))[0]
+        stepped = policy_input(obs)
+    assert not torch.equal(first, stepped)
+    assert torch.equal(policy_input(obs), stepped)  # the same step observed again
+    obs, _ = base.reset(seed=0)
+    policy_input.forget()
+    assert torch.equal(policy_input(obs), first)
     env.close()

@@ -1,10 +1,15 @@
-"""The envs a training run steps: TactileGrasp-v1 seen through the policy input, in worker
-processes on CPU (one env each, PhysX CPU runs one env per process).
+"""The envs a training run steps: TactileGrasp-v1 seen through the policy input, as a gymnasium
+vector env of numpy arrays for the loop, on either simulation backend:
 
-Each worker builds the env, loads the frozen encoder (image mode) and applies `PolicyObservation`,
-so the encoder runs beside the simulation in the worker and only the flat policy input crosses
-to the learner. The vector env resets an ended env in the same step (final observation in the
-info), which keeps demonstrations and online steps free of reset transitions.
+- `physx_cpu`: worker processes, one env each (PhysX CPU runs one env per process). Each worker
+  builds the env, loads the frozen encoder (image mode) and applies `PolicyObservation`, so the
+  encoder runs beside the simulation in the worker and only the flat policy input crosses to the
+  learner.
+- `physx_cuda`: one batched env of all of them in this process (`BatchedTrainingEnvs`), the
+  encoder on the GPU beside it, ManiSkill's vector env for the resets.
+
+Both reset an ended env in the same step (final observation in the info), which keeps
+demonstrations and online steps free of reset transitions.
 """
 
 from __future__ import annotations
@@ -25,6 +30,22 @@ ENV_ID = "TactileGrasp-v1"
 POLICY_ACTION_LOW = np.array([-0.41, -0.62, -0.39, -2.61, -0.39, 1.57, -0.99, 0.0], np.float32)
 POLICY_ACTION_HIGH = np.array([0.41, 1.24, 0.40, -1.14, 0.38, 3.11, 2.59, 0.08], np.float32)
 REWARD_MODE = "dense"  # the paper's terms unscaled (grasp reward up to 1000); the run scales them
+SIM_BACKENDS = ("physx_cpu", "physx_cuda")
+
+
+def _make_task(config: EnvConfig, num_envs: int, sim_backend: str, encoder_path: str | None):
+    """(TactileGrasp-v1 with `num_envs` envs, the frozen encoder or None) for the policy input."""
+    import maniskill_tactile.envs  # noqa: F401  (registers the task in this process)
+
+    obs_mode = "rgb" if encoder_path else "state_dict"
+    env = gym.make(ENV_ID, num_envs=num_envs, sim_backend=sim_backend, config=config, obs_mode=obs_mode,
+                   reward_mode=REWARD_MODE)
+    encoder = None
+    if encoder_path:
+        from maniskill_tactile.encoders import load_encoder
+
+        encoder = load_encoder(encoder_path, device=env.unwrapped.device)
+    return env, encoder
 
 
 class TrainingEnv(gym.Wrapper):
@@ -81,25 +102,90 @@ def _worker(config: EnvConfig, encoder_path: str | None, reward_scale: float, de
     from maniskill_tactile.cpu_env import configure_env_process, freeze_process_objects
 
     configure_env_process()
-    import maniskill_tactile.envs  # noqa: F401  (registers the task in this process)
-
-    obs_mode = "rgb" if encoder_path else "state_dict"
-    env = gym.make(ENV_ID, num_envs=1, sim_backend="physx_cpu", config=config, obs_mode=obs_mode,
-                   reward_mode=REWARD_MODE)
-    encoder = None
-    if encoder_path:
-        from maniskill_tactile.encoders import load_encoder
-
-        encoder = load_encoder(encoder_path)
+    env, encoder = _make_task(config, 1, "physx_cpu", encoder_path)
     freeze_process_objects()
     return TrainingEnv(env, encoder, reward_scale, demo_noise)
 
 
+class BatchedTrainingEnvs(gym.vector.VectorEnv):
+    """`num_envs` envs of one batched TactileGrasp-v1 in this process (`physx_cuda` on a GPU;
+    `physx_cpu` takes one env): the worker envs' policy input, action box, reward scale and demo
+    actions, reset by ManiSkill's vector env in the same step, as numpy arrays for the loop."""
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def __init__(self, config: EnvConfig, num_envs: int, encoder_path: str | None, reward_scale: float,
+                 demo_noise: float = 0.0, sim_backend: str = "physx_cuda"):
+        from mani_skill.vector.wrappers.gymnasium import ManiSkillVectorEnv
+
+        from maniskill_tactile.policies import ScriptedPolicy
+
+        env, encoder = _make_task(config, num_envs, sim_backend, encoder_path)
+        self.base = env.unwrapped
+        self.env = ManiSkillVectorEnv(PolicyObservation(env, encoder), auto_reset=True)
+        self.num_envs, self.reward_scale = num_envs, reward_scale
+        self.single_observation_space = self.env.single_observation_space
+        self.single_action_space = gym.spaces.Box(POLICY_ACTION_LOW, POLICY_ACTION_HIGH, dtype=np.float32)
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
+        self.scripted = ScriptedPolicy(self.base, demo_noise)
+        self._demo_plans = 0
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        return _numpy(obs), _numpy(info)
+
+    def step(self, actions: np.ndarray):
+        import torch
+
+        clipped = torch.as_tensor(np.clip(actions, POLICY_ACTION_LOW, POLICY_ACTION_HIGH), device=self.base.device)
+        obs, reward, terminated, truncated, info = self.env.step(clipped)
+        info = _numpy(info)
+        if "final_observation" in info:  # the name the loop and gymnasium's own vector envs use
+            info["final_obs"] = info.pop("final_observation")
+        return (_numpy(obs), _numpy(reward).astype(np.float64) * self.reward_scale, _numpy(terminated),
+                _numpy(truncated), info)
+
+    def call(self, name: str, *args, **kwargs):
+        return getattr(self, name)(*args, **kwargs)
+
+    def demo_action(self) -> np.ndarray:
+        """The scripted grasp's (N, 8) actions for the current step, in env units; planned when the
+        envs start their episodes (demonstrations run in lockstep: every episode has the same length)."""
+        if (self.base.elapsed_steps == 0).any():
+            self.scripted.reset(seed=self._demo_plans)
+            self._demo_plans += 1
+        return self.scripted.act(None).cpu().numpy()
+
+    def close_extras(self, **kwargs):
+        self.env.close()
+
+
+def _numpy(value):
+    """Tensors (in nested dicts) as numpy arrays."""
+    if isinstance(value, dict):
+        return {key: _numpy(item) for key, item in value.items()}
+    return value.cpu().numpy() if hasattr(value, "cpu") else value
+
+
+def check_sim_backend(sim_backend: str) -> None:
+    if sim_backend not in SIM_BACKENDS:
+        raise ValueError(f"--sim-backend={sim_backend!r} is not allowed; allowed: {', '.join(SIM_BACKENDS)}")
+    import torch
+
+    if sim_backend == "physx_cuda" and not torch.cuda.is_available():
+        raise ValueError("--sim-backend=physx_cuda needs a CUDA GPU and none is visible here; allowed: physx_cpu")
+
+
 def make_training_envs(config: EnvConfig, num_envs: int, encoder_path: str | None, reward_scale: float,
-                       demo_noise: float = 0.0) -> gym.vector.VectorEnv:
-    """`num_envs` training envs, each in its own process (same-step autoreset)."""
+                       demo_noise: float = 0.0, sim_backend: str = "physx_cpu") -> gym.vector.VectorEnv:
+    """`num_envs` training envs (same-step autoreset): one process each on `physx_cpu`, one batched
+    env on `physx_cuda`."""
     if num_envs < 1:
         raise ValueError(f"num_envs={num_envs!r} is not allowed; it must be >= 1")
+    check_sim_backend(sim_backend)
+    if sim_backend == "physx_cuda":
+        return BatchedTrainingEnvs(config, num_envs, encoder_path, reward_scale, demo_noise, sim_backend)
     factory = lambda: _worker(config, encoder_path, reward_scale, demo_noise)  # noqa: E731
     return gym.vector.AsyncVectorEnv([factory] * num_envs, context="forkserver",
                                      autoreset_mode=AutoresetMode.SAME_STEP)

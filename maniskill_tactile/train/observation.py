@@ -43,6 +43,12 @@ class PolicyInput:
         self.base, self.encoder = base, encoder
         self.size = policy_input_size(base, encoder.embedding_dim if encoder is not None else None)
         self._embeddings: torch.Tensor | None = None  # (N, F, E)
+        self._embedded_step: torch.Tensor | None = None  # (N,) env step of each latest embedding; -1: none
+
+    def forget(self, env_idx=None) -> None:
+        """At a reset: these envs' (default: all) memories start afresh with their next frame."""
+        if self._embedded_step is not None:
+            self._embedded_step[slice(None) if env_idx is None else env_idx] = -1
 
     def __call__(self, obs: dict) -> torch.Tensor:
         base, frames = self.base, self.base.config.frame_stack
@@ -57,15 +63,21 @@ class PolicyInput:
                          dim=1).float()
 
     def _stacked_embeddings(self, images: torch.Tensor) -> torch.Tensor:
-        """The current frame's embedding pushed into the memory; a new episode (no step taken
-        yet) fills its env's memory with it, as the env does for its own stacked features."""
+        """The current frame's embedding pushed into the memory of each env that took a step since
+        its last one (a batched env's partial reset re-observes the others: not pushed twice); a
+        new episode fills its env's memory with it, as the env does for its own stacked features."""
         base, frames = self.base, self.base.config.frame_stack
+        step = base.elapsed_steps.long()
         embedding = torch.as_tensor(self.encoder.embed(images), device=base.device)  # (N, E)
-        fresh = (base.elapsed_steps == 0)[:, None, None]
         if self._embeddings is None or self._embeddings.shape[0] != embedding.shape[0]:
             self._embeddings = embedding[:, None].repeat(1, frames, 1)
+            self._embedded_step = torch.full_like(step, -1)
+        new = step != self._embedded_step
+        fresh = (new & ((self._embedded_step < 0) | (step == 0)))[:, None, None]
         pushed = torch.cat([self._embeddings[:, 1:], embedding[:, None]], dim=1)
-        self._embeddings = torch.where(fresh, embedding[:, None].expand_as(pushed), pushed)
+        pushed = torch.where(fresh, embedding[:, None].expand_as(pushed), pushed)
+        self._embeddings = torch.where(new[:, None, None], pushed, self._embeddings)
+        self._embedded_step = step.clone()
         return self._embeddings.flatten(1)
 
 
@@ -80,6 +92,10 @@ class PolicyObservation(gym.ObservationWrapper):
         size = self.policy_input.size
         self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (size,), np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (env.unwrapped.num_envs, size), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        self.policy_input.forget((options or {}).get("env_idx"))
+        return super().reset(seed=seed, options=options)
 
     def observation(self, obs: dict) -> torch.Tensor:
         return self.policy_input(obs)

@@ -53,8 +53,8 @@ class TrainedPolicy:
         self.low = torch.as_tensor(action_low, device=env.device)
         self.high = torch.as_tensor(action_high, device=env.device)
 
-    def reset(self, seed: int) -> None:  # the input's memory refills at each episode's first step
-        pass
+    def reset(self, seed: int) -> None:  # a new episode: the input's memory refills with its first frame
+        self.input.forget()
 
     def act(self, obs) -> torch.Tensor:
         action = self.agent.act(self.input(obs), deterministic=True).to(self.low.device)

@@ -21,6 +21,7 @@ import tyro
 from maniskill_tactile.config import EnvConfig, EnvOptions
 from maniskill_tactile.presets import with_preset
 from maniskill_tactile.records import first_difference
+from maniskill_tactile.train.envs import check_sim_backend
 from maniskill_tactile.train.loop import LoopConfig
 from maniskill_tactile.train.mpo import MPOConfig
 from maniskill_tactile.train.policy import ALGORITHMS
@@ -47,7 +48,9 @@ class TrainConfig:
     env: EnvOptions = field(default_factory=EnvConfig)
     """the task's options"""
     num_envs: int = 2
-    """env worker processes (one env each; one per core is the fastest)"""
+    """envs: worker processes on physx_cpu (one env each; one per core is the fastest), batched on physx_cuda"""
+    sim_backend: str = "physx_cpu"
+    """physx_cpu (one process per env) or physx_cuda (one batched env of num_envs on the GPU; with --device cuda)"""
     demo_episodes: int = 20
     """scripted-grasp episodes written into the replay before learning (0: no demo injection)"""
     demo_noise: float = 0.0
@@ -91,6 +94,7 @@ def resolve(cfg: TrainConfig) -> TrainConfig:
     if cfg.demo_episodes < 0 or not cfg.demo_noise >= 0 or not cfg.reward_scale > 0:
         raise ValueError(f"--demo-episodes={cfg.demo_episodes}, --demo-noise={cfg.demo_noise}, "
                          f"--reward-scale={cfg.reward_scale}: they must be >= 0, >= 0 and > 0")
+    check_sim_backend(cfg.sim_backend)
     if cfg.loop.resume and cfg.overwrite:
         raise ValueError("--resume and --overwrite exclude each other")
     if cfg.encoder is not None:
@@ -133,7 +137,7 @@ def run_train(cfg: TrainConfig) -> int:
     print(f"training {cfg.algorithm} ({mode}, tactile {cfg.env.tactile}) on {len(cfg.env.object_ids)} objects, "
           f"{cfg.loop.total_steps} env steps, {cfg.num_envs} envs, into {cfg.out.resolve()}")
     envs = make_training_envs(cfg.env, cfg.num_envs, str(cfg.encoder) if cfg.encoder else None,
-                              cfg.reward_scale, cfg.demo_noise)
+                              cfg.reward_scale, cfg.demo_noise, cfg.sim_backend)
     try:
         obs_dim, action_space = envs.single_observation_space.shape[0], envs.single_action_space
         seed_everything(cfg.loop.seed)  # before the networks are built: seeded weights
