@@ -14,7 +14,8 @@ import pytest
 import torch
 
 from maniskill_tactile.pipeline import Experiment4Config, run_experiment4
-from maniskill_tactile.pipeline.report import FILES
+from maniskill_tactile.evaluation.stats import wilson_interval
+from maniskill_tactile.pipeline.report import FILES, compare
 
 TRAIN_STEPS = 40
 FIRST_RUN = "E_10_s0"
@@ -181,3 +182,24 @@ def test_bad_preset_is_one_line(tmp_path, changes, message):
         run_experiment4(Experiment4Config(preset=str(write_preset(tmp_path, **changes)), out=tmp_path / "run"))
     assert message in str(error.value) and "\n" not in str(error.value)
     assert not (tmp_path / "run").exists()
+
+
+def _rate(successes: int, episodes: int) -> dict:
+    low, high = wilson_interval(successes, episodes)
+    return dict(rate=successes / episodes, low=low, high=high, successes=successes, episodes=episodes)
+
+
+@pytest.mark.parametrize("kept,reference,verdict", [
+    ((0, 30), (0, 30), "inconclusive"),  # staying at 0%: nothing was kept
+    ((95, 100), (96, 100), "agree"),
+    ((2, 30), (27, 30), "disagree"),
+    ((10, 30), (15, 30), "inconclusive"),
+])
+def test_a_stays_claim_needs_a_level_to_keep(kept, reference, verdict):
+    assert compare("stays", _rate(*kept), _rate(*reference))["verdict"] == verdict
+
+
+@pytest.mark.parametrize("a,b,verdict", [((20, 30), (5, 30), "agree"), ((5, 30), (20, 30), "disagree"),
+                                         ((0, 30), (0, 30), "inconclusive"), ((12, 30), (10, 30), "inconclusive")])
+def test_an_above_claim_needs_its_interval_above_0(a, b, verdict):
+    assert compare("above", _rate(*a), _rate(*b))["verdict"] == verdict

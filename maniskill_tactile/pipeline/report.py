@@ -76,6 +76,9 @@ def compare(kind: str, a: dict | None, b: dict | None) -> dict:
     low, high = difference - Z_95 * se, difference + Z_95 * se
     if kind == "above":
         verdict = "agree" if low > 0 else "disagree" if high < 0 else "inconclusive"
+    elif b["low"] <= 0:  # nothing shown to keep: staying at 0% bears out no claim
+        return dict(difference=difference, low=low, high=high, verdict="inconclusive",
+                    why="the level to keep is not above 0")
     else:
         verdict = "agree" if low > -STAY_MARGIN else "disagree" if high < 0 else "inconclusive"
     return dict(difference=difference, low=low, high=high, verdict=verdict)
