@@ -122,12 +122,14 @@ def encoder_share(steps: int = 100) -> tuple[float, float]:
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1500, help="timed env steps per measurement")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch threads of the learner and of SB3 (`mstactile train` leaves torch's default)")
     args = parser.parse_args()
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     from maniskill_tactile.cpu_env import configure_env_process
 
-    configure_env_process()  # the learner and SB3 on one torch thread, as the env workers
-    torch.set_num_threads(1)
+    configure_env_process()
+    torch.set_num_threads(args.threads)
     steal_before = cpu_steal()
     bare = bare_steps_per_second(args.steps)
     sac, sac_updates = loop_steps_per_second("sac", args.steps)
@@ -138,13 +140,13 @@ def main():
     results = dict(bare_env_steps_per_s=bare, sac_env_steps_per_s=sac, sac_updates_per_s=sac_updates,
                    mpo_env_steps_per_s=mpo, mpo_updates_per_s=mpo_updates, sb3_sac_env_steps_per_s=sb3,
                    ours_over_sb3=sac / sb3, image_step_ms=step_ms, encoder_share=share,
-                   cpu_steal=stolen)
+                   cpu_steal=stolen, threads=args.threads)
     print(f"bare training envs (2 processes, random actions): {bare:.1f} env steps/s")
     print(f"our SAC, 1 update/step: {sac:.1f} env steps/s ({sac_updates:.1f} updates/s)  target >= 50")
     print(f"our MPO, 1 update/step: {mpo:.1f} env steps/s ({mpo_updates:.1f} updates/s)")
     print(f"SB3 SAC, 1 update/step, one env: {sb3:.1f} env steps/s; ours / SB3 = {sac / sb3:.2f}  target >= 1.7")
     print(f"image mode (64 px conv encoder): {step_ms:.1f} ms per env step, {share:.0%} of it in the encoder")
-    print(f"CPU steal meanwhile: {stolen:.0%}")
+    print(f"learner threads: {args.threads}; CPU steal meanwhile: {stolen:.0%}")
     out = Path(__file__).parent / "results" / "train.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(results, indent=1))
