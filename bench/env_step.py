@@ -106,10 +106,12 @@ def measure_in(tree: Path, row: tuple) -> float:
     return float(result.stdout.strip().splitlines()[-1])
 
 
-def main(before_ref: str):
+def main(before_ref: str, objects: list[str] | None):
     os.environ.setdefault("MS_ASSET_DIR", str(SHARED_ASSETS))
     ycb = (Path(os.environ["MS_ASSET_DIR"]) / "data/assets/mani_skill2_ycb").is_dir()
-    rows = [r for r in ROWS if ycb or not r[0].startswith("ycb")]
+    rows = [r for r in ROWS if (ycb or not r[0].startswith("ycb")) and (not objects or r[0] in objects)]
+    if not rows:
+        raise SystemExit(f"no rows to measure: {objects} needs $MS_ASSET_DIR with the YCB objects")
     steal, results = cpu_steal(), []
     with tempfile.TemporaryDirectory() as folder:
         before = Path(folder) / "before"
@@ -125,7 +127,7 @@ def main(before_ref: str):
                       f"after {new:6.1f} steps/s  ({new / old:.2f}x)", flush=True)
         finally:
             subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(before)], check=False)
-    stock = measure_in(REPO, ("stock", "rgb", "-", 64, 1)) if ycb else None
+    stock = measure_in(REPO, ("stock", "rgb", "-", 64, 1)) if ycb and not objects else None
     if stock:
         print(f"PickSingleYCB-v1 + panda_wristcam (stock, random actions) 64 px: {stock:.1f} steps/s")
     share = stolen_share(steal)
@@ -139,9 +141,10 @@ def main(before_ref: str):
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--before", default=BEFORE_REF, help="git ref of the 'before' column")
+    parser.add_argument("--objects", nargs="+", choices=sorted({r[0] for r in ROWS}), help="only these rows")
     parser.add_argument("--measure", help=argparse.SUPPRESS)  # internal: one row in this tree
     args = parser.parse_args()
     if args.measure:
         print(measure(tuple(json.loads(args.measure))))
     else:
-        main(args.before)
+        main(args.before, args.objects)

@@ -6,9 +6,9 @@ policy with grasp-position noise (the pretraining data's policy, ~15% success on
 same run without demos is beside it. Each run trains `--steps` env steps into bench/results/
 learning/<run>/ (rerunning continues an interrupted run), then its policy is evaluated
 deterministically on its training objects; the curve is the training episodes' success rate
-(stochastic policy) from TensorBoard.
+(stochastic policy) from TensorBoard. With `--encoder`, the image-mode run trains beside them.
 
-    bench/run.sh learning               # or: .venv/bin/python bench/learning.py --steps 60000
+    bench/run.sh learning               # or: .venv/bin/python bench/learning.py --steps 60000 [--encoder DIR]
 """
 
 import argparse
@@ -22,15 +22,27 @@ RESULTS = Path(__file__).parent / "results" / "learning"
 # The paper's SAC (state3 preset) with 3-step returns (the grasp reward comes at the 100th step)
 # and LayerNorm critics (RLPD's remedy for critics extrapolating past the demo data).
 AGENT = ["--sac.n-step", "3", "--sac.layer-norm"]
-RUNS = {"sac_demos": AGENT, "sac_no_demos": [*AGENT, "--demo-episodes", "0"]}
+
+
+# The demos also as a behaviour-cloning term on the actor (every demo row, no Q-filter; SAC's term
+# normalized by mean |Q|) and more of them: 600 episodes (the same planner as the others' 50).
+def bc(weight: int, demo_episodes: int = 600) -> list[str]:
+    return ["--sac.bc-weight", str(weight), "--sac.no-bc-q-filter", "--demo-episodes", str(demo_episodes)]
+
+
+RUNS = {"sac_demos": AGENT, "sac_no_demos": [*AGENT, "--demo-episodes", "0"],
+        "sac_demos_bc": [*AGENT, *bc(10)], "sac_demos_bc100": [*AGENT, *bc(100)]}
+# Image mode (with --encoder): the same agent and BC term from the frozen encoder's embedding;
+# 200 demo episodes, as an image-mode step costs ~3x a state-mode one here.
+IMAGE_RUNS = {"image_sac_demos_bc100": [*AGENT, *bc(100, demo_episodes=200)]}
 BASELINE = "scripted:0.043"  # the pretraining data's policy (encoders/README.md)
 
 
-def finished(run: Path, steps: int) -> bool:
+def trained_steps(run: Path) -> int:
     import torch
 
     checkpoint = run / "checkpoint.pt"
-    return checkpoint.is_file() and torch.load(checkpoint, weights_only=False)["counters"]["env_steps"] >= steps
+    return torch.load(checkpoint, weights_only=False)["counters"]["env_steps"] if checkpoint.is_file() else 0
 
 
 def success_curve(run: Path, window: int) -> list[tuple[int, float]]:
@@ -57,26 +69,31 @@ def main():
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=60_000)
-    parser.add_argument("--runs", nargs="+", default=list(RUNS), choices=list(RUNS))
+    parser.add_argument("--runs", nargs="+", default=[*RUNS, *IMAGE_RUNS], choices=[*RUNS, *IMAGE_RUNS])
+    parser.add_argument("--encoder", type=Path, help="a pretrained encoder (`mstactile pretrain`): runs the image runs")
     parser.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes per object")
     args = parser.parse_args()
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     preset = json.loads(Path("train/presets/state3.json").read_text())
     objects = preset["env"]["objects"]
-    summary = {"steps": args.steps, "objects": objects, "runs": {}}
-    for name in args.runs:
+    summary = {"steps": args.steps, "objects": objects, "encoder": str(args.encoder), "runs": {}}
+    runs = {name: RUNS[name] for name in args.runs if name in RUNS}
+    if args.encoder:
+        runs |= {name: [*IMAGE_RUNS[name], "--encoder", str(args.encoder)] for name in args.runs if name in IMAGE_RUNS}
+    for name, options in runs.items():
         run = RESULTS / name
-        if not finished(run, args.steps):
+        if trained_steps(run) < args.steps:  # a run trained further before is kept as it is
             resume = ["--resume"] if (run / "checkpoint.pt").is_file() else ["--overwrite"]
             assert mstactile(["train", "--preset", "state3", "--out", str(run), "--total-steps", str(args.steps),
                               "--checkpoint-every", "2000", "--no-progress",
-                              *resume, *RUNS[name]]) == 0
+                              *resume, *options]) == 0
         evaluation = run / "evaluation"
         if not (evaluation / "results.json").is_file():
             assert mstactile(["evaluate", "--policy", f"checkpoint:{run / 'policy'}", "--sets", "seen",
                               "--episodes-per-object", str(args.eval_episodes), "--videos", "2",
                               "--out", str(evaluation), "--overwrite"]) == 0
-        summary["runs"][name] = dict(curve=success_curve(run, 5000), evaluation=evaluated_success(evaluation))
+        summary["runs"][name] = dict(env_steps=trained_steps(run), curve=success_curve(run, 5000),
+                                     evaluation=evaluated_success(evaluation))
     baseline = RESULTS / "baseline"
     if not (baseline / "results.json").is_file():
         assert mstactile(["evaluate", "--policy", BASELINE, "--sets", *objects, "--episodes-per-object",

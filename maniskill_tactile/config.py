@@ -20,6 +20,7 @@ from maniskill_tactile.tactile import TactileRange, TactileSpec
 
 
 DEFAULT_MAX_HULLS = 32  # bench/collision_models.py: the grasp outcomes of the source hulls
+DEFAULT_MAX_VISUAL_FACES = 4096  # above every built-in object's (at most ~2.1K); a quarter of a YCB mesh's
 FINGER_COLLISIONS = ("taxels", "pad")
 DEFAULT_FINGER_COLLISION = "pad"  # bench/collision_models.py: same success or better, no force spikes
 
@@ -136,6 +137,9 @@ class EnvConfig(Checked):
     object_max_hulls: int | None = DEFAULT_MAX_HULLS
     """most convex collision parts an object keeps (more are merged, its mass kept; PhysX's time
     grows with the parts in contact); None: the source's parts as they are"""
+    object_max_visual_faces: int | None = DEFAULT_MAX_VISUAL_FACES
+    """most faces an object's rendered mesh keeps (more are decimated, its texture kept; software
+    rendering's time grows with them); collision and grasps use the source mesh; None: as it is"""
     stability_check: StabilityCheckConfig = field(default_factory=StabilityCheckConfig)
     """the episode-end stability check"""
 
@@ -155,8 +159,9 @@ class EnvConfig(Checked):
         if self.finger_collision not in FINGER_COLLISIONS:
             raise ValueError(f"finger_collision={self.finger_collision!r} is not allowed; "
                              f"allowed: {', '.join(FINGER_COLLISIONS)}")
-        if self.object_max_hulls is not None:
-            _check_positive_int("object_max_hulls", self.object_max_hulls)
+        for name in ("object_max_hulls", "object_max_visual_faces"):
+            if getattr(self, name) is not None:
+                _check_positive_int(name, getattr(self, name))
         for name in ("visual_noise_offset", "visual_noise_ou_std", "robot_init_qpos_noise"):
             _check_non_negative(name, getattr(self, name))
         ids = expand_objects(self.objects)

@@ -115,7 +115,8 @@ def test_save_load_gives_the_same_samples_and_continues_the_same(tmp_path):
     loaded = ReplayBuffer(obs_dim=3, action_dim=2, num_envs=2, capacity=50, n_step=3, gamma=0.9)
     loaded.load(tmp_path / "replay.npz")
     a, b = buffer.sample(64, np.random.default_rng(1)), loaded.sample(64, np.random.default_rng(1))
-    for x, y in zip(a, b):
+    assert a.demo is None and b.demo is None  # a plain buffer has no demo rows
+    for x, y in zip(a[:-1], b[:-1]):
         assert torch.equal(x, y)
     steps_a, steps_b = np.random.default_rng(2), np.random.default_rng(2)
     for _ in range(5):  # the waiting steps were saved too
@@ -151,10 +152,13 @@ def test_demo_share_of_each_batch(share, demo_rows):
     batch = sampler.sample(256, np.random.default_rng(0))
     assert batch.obs.shape == (256, 1) and batch.obs.dtype == torch.float32
     assert int((batch.obs == -1).sum()) == demo_rows
+    assert torch.equal(batch.demo, batch.obs[:, 0] == -1)  # the mask marks exactly the demo rows
 
 
 def test_demos_fill_the_batch_until_online_data_arrives():
     sampler = DemoMixSampler(ReplayBuffer(obs_dim=1, action_dim=1), filled(-1.0))
-    assert (sampler.sample(32, np.random.default_rng(0)).obs == -1).all()
+    batch = sampler.sample(32, np.random.default_rng(0))
+    assert (batch.obs == -1).all() and batch.demo.all()
     sampler = DemoMixSampler(filled(1.0), ReplayBuffer(obs_dim=1, action_dim=1))
-    assert (sampler.sample(32, np.random.default_rng(0)).obs == 1).all()
+    batch = sampler.sample(32, np.random.default_rng(0))
+    assert (batch.obs == 1).all() and not batch.demo.any()

@@ -58,7 +58,7 @@ def test_one_update_moves_every_network_and_polyak_targets():
     assert agent.log_alpha.item() != alpha_before
     for old, new, target in zip(target_before, agent.critic.parameters(), agent.target_critic.parameters()):
         torch.testing.assert_close(target, (1 - SMALL.tau) * old + SMALL.tau * new)
-    assert {"critic_loss", "actor_loss", "alpha", "q", "entropy"} == logs.keys()
+    assert {"critic_loss", "actor_loss", "alpha", "q", "entropy", "bc_loss", "bc_share"} == logs.keys()
     assert all(np.isfinite(v) for v in logs.values())
 
 
@@ -85,6 +85,60 @@ def test_state_round_trips():
     assert copy.update(random_batch(seed=1)) == logs
     obs = torch.randn(3, 4)
     assert torch.equal(agent.act(obs, deterministic=True), copy.act(obs, deterministic=True))
+
+
+def demo_batch(size=64, seed=0):
+    """A random batch whose second half are demo rows."""
+    return random_batch(size=size, seed=seed)._replace(demo=torch.arange(size) >= size // 2)
+
+
+def test_bc_loss_counts_only_demo_rows_the_critic_prefers():
+    torch.manual_seed(0)
+    agent = SACAgent(4, 2, SACConfig(hidden=[32, 32], bc_weight=1.0))
+    batch = demo_batch(size=8)
+    mean_action = torch.tanh(agent.actor.net(batch.obs).chunk(2, -1)[0])
+    q_demo = torch.tensor([9., 9., 9., 9., 2., 0., 5., 1.])
+    q_pi = torch.tensor([0., 0., 0., 0., 1., 1., 1., 1.])  # rows 4 and 6 pass the filter; 0-3 are no demos
+    loss, share = agent._bc_loss(batch, q_demo, q_pi, mean_action)
+    error = ((mean_action - batch.action) ** 2).sum(-1)
+    torch.testing.assert_close(loss, (error[4] + error[6]) / 4)
+    assert share.item() == 0.5
+    agent.cfg.bc_q_filter = False
+    loss, share = agent._bc_loss(batch, q_demo, q_pi, mean_action)
+    torch.testing.assert_close(loss, error[4:].mean())
+    assert share.item() == 1
+
+
+@pytest.mark.parametrize("batch", [random_batch(), demo_batch()._replace(demo=torch.zeros(64, dtype=torch.bool))])
+def test_bc_loss_is_zero_without_demo_rows(batch):
+    agent = SACAgent(4, 2, SACConfig(hidden=[32, 32], bc_weight=1.0))
+    assert agent.update(batch)["bc_loss"] == 0
+
+
+def test_without_bc_weight_demo_rows_change_nothing():
+    runs = []
+    for batch in (random_batch(), demo_batch()):
+        torch.manual_seed(0)
+        agent = SACAgent(4, 2, SMALL)
+        torch.manual_seed(1)
+        runs.append((agent.update(batch), [p.clone() for p in agent.actor.parameters()]))
+    (logs, actor), (demo_logs, demo_actor) = runs
+    assert demo_logs["bc_loss"] == 0 and logs | {"bc_share": 0.0} == demo_logs | {"bc_share": 0.0}
+    assert all(torch.equal(a, b) for a, b in zip(actor, demo_actor))
+
+
+def test_bc_pulls_the_deterministic_action_to_the_demos():
+    batch = demo_batch()
+    batch = batch._replace(action=0.8 * torch.tanh(batch.obs[:, :2]))  # demos acting on what they observe
+    errors = {}
+    for bc_weight in (0.0, 10.0):
+        torch.manual_seed(0)
+        agent = SACAgent(4, 2, SACConfig(hidden=[32, 32], actor_lr=1e-3, bc_weight=bc_weight))
+        for _ in range(300):
+            agent.update(batch)
+        demo = batch.demo
+        errors[bc_weight] = ((agent.act(batch.obs[demo], deterministic=True) - batch.action[demo]) ** 2).mean().item()
+    assert errors[10.0] < 0.5 * errors[0.0], errors
 
 
 def test_sb3_subclass_keeps_separate_learning_rates():

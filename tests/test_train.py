@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from maniskill_tactile.cli.main import main
 from maniskill_tactile.cpu_env import make_cpu_env
@@ -44,12 +45,21 @@ def tiny_encoder(tmp_path_factory) -> Path:
     return folder
 
 
-@pytest.mark.parametrize("algorithm", ["sac", "mpo"])
-def test_smoke_run_writes_a_policy_that_loads_and_acts(algorithm, tmp_path):
-    assert train(tmp_path / "run", "--algorithm", algorithm) == 0
+def logged(run: Path, tag: str) -> list[float]:
+    events = EventAccumulator(str(run / "tb"), size_guidance={"scalars": 0})
+    events.Reload()
+    return [e.value for e in events.Scalars(tag)] if tag in events.Tags()["scalars"] else []
+
+
+@pytest.mark.parametrize("algorithm,options", [("sac", []), ("mpo", []), ("sac", ["--sac.bc-weight", "1"])],
+                         ids=["sac", "mpo", "sac_bc"])
+def test_smoke_run_writes_a_policy_that_loads_and_acts(algorithm, options, tmp_path):
+    assert train(tmp_path / "run", "--algorithm", algorithm, *options) == 0
     state = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
     assert state["counters"]["env_steps"] == 120 and state["counters"]["updates"] > 0
-    assert list((tmp_path / "run" / "tb").iterdir())  # TensorBoard events
+    assert logged(tmp_path / "run", "speed/env_steps_per_s")  # TensorBoard events
+    if options:  # the demo rows reached the behaviour-cloning loss
+        assert max(logged(tmp_path / "run", "agent/bc_share")) > 0
     env = make_cpu_env(objects=OBJECTS, episode_steps=20, obs_mode="rgb")
     policy = load_trained_policy(tmp_path / "run" / "policy", env.unwrapped)
     record = run_episode(env, policy, seed=0, object_index=0)
@@ -104,6 +114,8 @@ def test_encoder_stays_frozen_and_the_image_path_goes_through_it(tiny_encoder, t
     (["--encoder", "/no/encoder"], "'/no/encoder' is not an encoder checkpoint"),
     (["--num-envs", "0"], "--num-envs=0 is not allowed"),
     (["--sim-backend", "physx_gpu"], "--sim-backend='physx_gpu' is not allowed; allowed: physx_cpu, physx_cuda"),
+    (["--sac.bc-weight", "-1"], "--sac.bc-weight=-1.0 is not allowed; it must be >= 0"),
+    (["--mpo.n-step", "0"], "--mpo.n-step=0 is not allowed; it must be >= 1"),
     *([(["--sim-backend", "physx_cuda"], "--sim-backend=physx_cuda needs a CUDA GPU")]
       if not torch.cuda.is_available() else []),
 ])

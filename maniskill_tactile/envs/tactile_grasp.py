@@ -24,6 +24,7 @@ from maniskill_tactile.kinematics import ArmIK
 from maniskill_tactile.objects import ObjectSpec, resolve_object
 from maniskill_tactile.objects.geometry import ObjectGeometry, object_geometry
 from maniskill_tactile.objects.hulls import with_hull_budget
+from maniskill_tactile.objects.visuals import with_visual_budget
 from maniskill_tactile.randomization import (
     DEFAULT_LIGHTING,
     TEXTURE_FAMILIES,
@@ -162,6 +163,7 @@ class TactileGraspEnv(BaseEnv):
         parts = []
         for i, k in enumerate(self.object_index.tolist()):
             spec = with_hull_budget(self.object_specs[k], self.config.object_max_hulls)
+            spec = with_visual_budget(spec, self.config.object_max_visual_faces)
             parts.append(_build_object(self.scene, spec, scene_idx=i, name=f"object-{i}"))
             self.remove_from_state_dict_registry(parts[-1])
         self.obj = Actor.merge(parts, name="object")

@@ -10,12 +10,14 @@ from typing import Annotated
 import cv2
 import numpy as np
 import sapien
+import trimesh
 import tyro
 
-from maniskill_tactile.config import DEFAULT_MAX_HULLS
+from maniskill_tactile.config import DEFAULT_MAX_HULLS, DEFAULT_MAX_VISUAL_FACES
 from maniskill_tactile.objects.geometry import object_geometry
 from maniskill_tactile.objects.hulls import with_hull_budget
 from maniskill_tactile.objects.sources import resolve_object
+from maniskill_tactile.objects.visuals import with_visual_budget
 from maniskill_tactile.objects.splits import (
     check_split,
     draw_splits,
@@ -81,12 +83,18 @@ def run_list(cfg: ListSplit) -> int:
         try:
             spec = resolve_object(object_id)
             hulls, used = len(convex_parts(spec.collision_path)), with_hull_budget(spec, DEFAULT_MAX_HULLS).collision_path
+            faces, rendered = _face_count(spec.visual_path), with_visual_budget(spec, DEFAULT_MAX_VISUAL_FACES).visual_path
             print(f"{object_id}\t{spec.mass:.3f} kg\tscale {spec.scale[0]:.3g}\t{hulls} hulls"
-                  f"{f' ({len(convex_parts(used))} used)' if used != spec.collision_path else ''}")
+                  f"{f' ({len(convex_parts(used))} used)' if used != spec.collision_path else ''}\t{faces} faces"
+                  f"{f' ({_face_count(rendered)} rendered)' if rendered != spec.visual_path else ''}")
         except ValueError as exc:  # a YCB id without the download: still listed
             print(f"{object_id}\t? ({exc})")
     print(f"# {split.name}: {len(split.objects)} objects from {split.source} (seed {split.seed})")
     return 0
+
+
+def _face_count(mesh_path: Path) -> int:
+    return len(trimesh.load(mesh_path, force="mesh").faces)
 
 
 def _physx_load(spec: ObjectSpec) -> float:

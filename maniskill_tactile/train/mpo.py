@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from maniskill_tactile.train.agent import Batch
+from maniskill_tactile.train.agent import Batch, check_options
 from maniskill_tactile.train.networks import CriticEnsemble, adam, mlp
 
 MIN_DUAL = 1e-8
@@ -66,6 +66,12 @@ class MPOConfig:
     """n of the n-step returns (the replay buffer assembles them)"""
     gamma: float = 0.99
     """discount (the replay buffer applies it)"""
+
+    def check(self) -> None:
+        check_options(self, "mpo", positive=("epsilon", "epsilon_penalty", "epsilon_mean", "epsilon_std", "actor_lr",
+                                             "critic_lr", "dual_lr", "init_temperature", "init_alpha_mean",
+                                             "init_alpha_std", "init_std", "min_std"),
+                      at_least_one=("num_samples", "target_update_period", "n_step"), fraction=("gamma",))
 
 
 class GaussianPolicy(nn.Module):

@@ -193,8 +193,10 @@ class DemoMixSampler:
             demo_rows = batch_size if not len(self.online) else round(self.demo_share * batch_size)
         parts = [buffer.sample_arrays(rows, rng) for buffer, rows in
                  ((self.online, batch_size - demo_rows), (self.demo, demo_rows)) if rows]
-        return to_batch(tuple(np.concatenate(field) for field in zip(*parts)), device)
+        is_demo = np.arange(batch_size) >= batch_size - demo_rows  # the demo rows come last
+        return to_batch((*(np.concatenate(field) for field in zip(*parts)), is_demo), device)
 
 
 def to_batch(arrays: tuple[np.ndarray, ...], device: torch.device | str) -> Batch:
+    """FIELDS' arrays (and optionally the demo-row mask) -> a Batch on `device`."""
     return Batch(*(torch.from_numpy(x).to(device) for x in arrays))

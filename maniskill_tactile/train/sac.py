@@ -6,6 +6,13 @@ critics run as one batched pass (`CriticEnsemble`), the actor's loss reads the c
 detached weights (no gradient for them is computed), the target networks are updated with one
 fused lerp, and the logged scalars leave the device in one transfer.
 `sb3_sac.SB3SAC` is the stable-baselines3 reference with the same separate learning rates.
+
+Optionally (`bc_weight` > 0) the actor also imitates the demonstrations, by default only where
+the critic rates the demo's action above its own (behaviour cloning with a Q-filter, Nair et al.
+2018, "Overcoming Exploration in Reinforcement Learning with Demonstrations"), and SAC's actor
+term is divided by the batch's mean |Q| (TD3+BC). Why: the grasp reward comes only at an
+episode's last step, so plain SAC's actor has no gradient toward the object until its critic has
+learned the value of a grasp from the demos alone (bench/results/2026-12-16-learning.md).
 """
 
 import copy
@@ -16,7 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from maniskill_tactile.train.agent import Batch
+from maniskill_tactile.train.agent import Batch, check_options
 from maniskill_tactile.train.networks import CriticEnsemble, adam, mlp
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # SB3's bounds
@@ -46,6 +53,17 @@ class SACConfig:
     """n of the n-step returns (the replay buffer assembles them)"""
     gamma: float = 0.99
     """discount (the replay buffer applies it)"""
+    bc_weight: float = 0.0
+    """weight of the behaviour-cloning loss on the demo rows of a batch (0: plain SAC)"""
+    bc_q_filter: bool = True
+    """clone only the demo rows whose action the critic values above the actor's (Nair et al.'s Q-filter)"""
+
+    def check(self) -> None:
+        check_options(self, "sac", positive=("actor_lr", "critic_lr", "alpha_lr", "init_alpha"),
+                      non_negative=("bc_weight",), at_least_one=("num_critics", "n_step"), fraction=("tau", "gamma"))
+        if self.target_entropy is not None and not math.isfinite(self.target_entropy):
+            raise ValueError(f"--sac.target-entropy={self.target_entropy!r} is not allowed; "
+                             f"it must be a finite number or None")
 
 
 class SquashedGaussianActor(nn.Module):
@@ -57,6 +75,11 @@ class SquashedGaussianActor(nn.Module):
 
     def forward(self, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
         """-> (action in (-1, 1), its log density)."""
+        action, log_prob, _ = self.sample(obs, deterministic)
+        return action, log_prob
+
+    def sample(self, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """-> (action in (-1, 1), its log density, the deterministic action tanh(mean))."""
         mean, log_std = self.net(obs).chunk(2, dim=-1)
         log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
         noise = torch.zeros_like(mean) if deterministic else torch.randn_like(mean)
@@ -64,7 +87,7 @@ class SquashedGaussianActor(nn.Module):
         log_prob = (-0.5 * noise ** 2 - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
         # log |d tanh(u) / du| = 2 (log 2 - u - softplus(-2u)), numerically stable
         log_prob = log_prob - (2 * (math.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(-1)
-        return torch.tanh(pre_tanh), log_prob
+        return torch.tanh(pre_tanh), log_prob, torch.tanh(mean)
 
 
 class SACAgent:
@@ -97,11 +120,15 @@ class SACAgent:
         critic_loss.backward()
         self.critic_optimizer.step()
 
-        action, log_prob = self.actor(batch.obs)
+        action, log_prob, mean_action = self.actor.sample(batch.obs)
         q_pi = self.critic(batch.obs, action, detach_params=True).min(0).values
         actor_loss = (alpha * log_prob - q_pi).mean()
+        bc_loss, bc_share = self._bc_loss(batch, q.detach().min(0).values, q_pi.detach(), mean_action)
+        # With cloning, SAC's term is divided by the batch's mean |Q| (TD3+BC's normalization,
+        # Fujimoto & Gu 2021), so bc_weight weighs the two whatever the reward scale.
+        q_scale = q_pi.detach().abs().mean().clamp(min=1e-6) if self.cfg.bc_weight > 0 else 1.0
         self.actor_optimizer.zero_grad()
-        actor_loss.backward()
+        (actor_loss / q_scale + self.cfg.bc_weight * bc_loss).backward()
         self.actor_optimizer.step()
 
         alpha_loss = -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean()
@@ -113,8 +140,22 @@ class SACAgent:
             target, online = list(self.target_critic.parameters()), list(self.critic.parameters())
             torch._foreach_lerp_(target, online, self.cfg.tau)
         self.num_updates += 1
-        logs = torch.stack([critic_loss, actor_loss, alpha, q.mean(), -log_prob.mean()]).detach().tolist()
-        return dict(zip(("critic_loss", "actor_loss", "alpha", "q", "entropy"), logs))
+        logs = torch.stack([critic_loss, actor_loss, alpha, q.mean(), -log_prob.mean(), bc_loss, bc_share]).detach().tolist()
+        return dict(zip(("critic_loss", "actor_loss", "alpha", "q", "entropy", "bc_loss", "bc_share"), logs))
+
+    def _bc_loss(self, batch: Batch, q_demo: torch.Tensor, q_pi: torch.Tensor,
+                 mean_action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """-> (squared error of the actor's deterministic action to the demo's, summed over action
+        dims and averaged over the demo rows, with the Q-filter counting only rows whose demo action
+        the critic values above the actor's (its values before this update's step); the share of
+        demo rows counted)."""
+        if self.cfg.bc_weight == 0 or batch.demo is None or not batch.demo.any():
+            zero = torch.zeros((), device=self.device)
+            return zero, zero
+        counted = batch.demo & (q_demo > q_pi) if self.cfg.bc_q_filter else batch.demo
+        error = ((mean_action - batch.action) ** 2).sum(-1)
+        rows = batch.demo.sum()
+        return (error * counted).sum() / rows, counted.sum() / rows
 
     def state_dict(self) -> dict:
         modules = ("actor", "critic", "target_critic", "actor_optimizer", "critic_optimizer", "alpha_optimizer")

@@ -18,7 +18,7 @@ from typing import Annotated
 
 import tyro
 
-from maniskill_tactile.config import EnvConfig, EnvOptions
+from maniskill_tactile.config import EnvConfig, EnvOptions, check_all
 from maniskill_tactile.presets import with_preset
 from maniskill_tactile.records import first_difference
 from maniskill_tactile.train.envs import check_sim_backend
@@ -86,6 +86,7 @@ class TrainConfig:
 def resolve(cfg: TrainConfig) -> TrainConfig:
     """The config with its preset applied, checked."""
     cfg = with_preset(cfg, PRESETS)
+    check_all(cfg)  # the preset's values too
     if cfg.algorithm not in ALGORITHMS:
         raise ValueError(f"--algorithm={cfg.algorithm!r} is not allowed; allowed: {', '.join(ALGORITHMS)}")
     for name in ("num_envs", "replay_capacity"):
