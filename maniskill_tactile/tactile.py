@@ -26,10 +26,9 @@ from dataclasses import dataclass, fields
 
 import torch
 
-from mani_skill.utils.geometry.rotation_conversions import quaternion_to_matrix
-
 from maniskill_tactile.objects.geometry import SURFACE_SPACING
 from maniskill_tactile.robot.taxels import TAXEL_REGIONS
+from maniskill_tactile.rotations import quaternion_to_matrix
 
 TACTILE_MODES = ("E", "B", "M", "V", "BK", "MK", "VK")
 TOUCH_THRESHOLD_N = 0.05
@@ -131,6 +130,9 @@ class TouchState:
     def cat(cls, states: list["TouchState"]) -> "TouchState":
         return cls(*(torch.cat([getattr(s, f.name) for s in states]) for f in fields(cls)))
 
+    def rows(self, index: torch.Tensor) -> "TouchState":
+        return TouchState(*(getattr(self, f.name)[index] for f in fields(self)))
+
 
 def tactile_field(
     state: TouchState,
@@ -143,22 +145,26 @@ def tactile_field(
     sensing_points: (2, 50, 3) the taxels' sensing points, each finger's frame.
     surface_points, surface_normals: (B, P, 3) the object's surface samples, object frame.
     """
-    b = state.net_force.shape[0]
-    field = state.net_force.new_zeros((b, *sensing_points.shape))
-    rows = (state.net_force.norm(dim=-1).amax(dim=-1) > 0).nonzero()[:, 0]
-    if len(rows) == 0:
-        return field
-    hand = quaternion_to_matrix(state.hand_pose[rows, 3:])
-    force_hand = torch.einsum("nji,nfj->nfi", hand, state.net_force[rows])
-    fingers = state.finger_poses[rows]
-    points = torch.einsum("nfij,fpj->nfpi", quaternion_to_matrix(fingers[..., 3:]), sensing_points)
-    points = points + fingers[:, :, None, :3]
-    obj = state.object_pose[rows]
-    obj_rotation = quaternion_to_matrix(obj[:, 3:])
-    surface = torch.einsum("nij,npj->npi", obj_rotation, surface_points[rows]) + obj[:, None, :3]
-    normals = torch.einsum("nij,npj->npi", obj_rotation, surface_normals[rows])
-    field[rows] = taxel_field(force_hand, taxel_weights(points, surface, normals))
+    touching = state.net_force.norm(dim=-1).amax(dim=-1) > 0
+    if touching.all():  # the usual step of one env: nothing to gather
+        return _touching_field(state, sensing_points, surface_points, surface_normals)
+    field = state.net_force.new_zeros((len(touching), *sensing_points.shape))
+    if touching.any():
+        rows = touching.nonzero()[:, 0]
+        field[rows] = _touching_field(state.rows(rows), sensing_points, surface_points[rows], surface_normals[rows])
     return field
+
+
+def _touching_field(state: TouchState, sensing_points: torch.Tensor, surface_points: torch.Tensor,
+                    surface_normals: torch.Tensor) -> torch.Tensor:
+    # Rotations as row vectors times R^T (matmul: einsum costs ~5x more on these small tensors).
+    force_hand = state.net_force @ quaternion_to_matrix(state.hand_pose[:, 3:])  # R^T f, row-wise
+    fingers = state.finger_poses
+    points = sensing_points @ quaternion_to_matrix(fingers[..., 3:]).transpose(-1, -2) + fingers[:, :, None, :3]
+    obj_rotation = quaternion_to_matrix(state.object_pose[:, 3:]).transpose(-1, -2)
+    surface = surface_points @ obj_rotation + state.object_pose[:, None, :3]
+    normals = surface_normals @ obj_rotation
+    return taxel_field(force_hand, taxel_weights(points, surface, normals))
 
 
 def taxel_weights(
@@ -200,11 +206,18 @@ def object_gap(points: torch.Tensor, samples: torch.Tensor, normals: torch.Tenso
     skin there is not loaded (one tangent plane would reach past the edge). Near a concave
     (reflex) edge the planes can only overestimate the gap: a taxel is loaded less, not more.
     """
-    distance = torch.cdist(points, samples)  # (N, F, T, P)
-    nearest = distance.amin(dim=-1)
-    planes = torch.einsum("nftc,nfpc->nftp", points, normals) - (samples * normals).sum(-1)[:, :, None, :]
-    near = distance <= nearest[..., None] + SURFACE_SPACING
-    plane = planes.masked_fill(~near, float("-inf")).amax(dim=-1)
+    # Near the finger (coordinates of centimetres), one batched product gives both the squared
+    # distances |p|^2 - 2 p.s + |s|^2 (to ~1e-7 m there) and the tangent planes n.p - n.s.
+    centre = points.mean(dim=-2, keepdim=True)
+    p, s = points - centre, samples - centre
+    one, zero = torch.ones_like(s[..., :1]), torch.zeros_like(s[..., :1])
+    left = torch.cat([p, torch.ones_like(p[..., :1]), (p * p).sum(-1, keepdim=True)], dim=-1)
+    right = torch.cat([torch.cat([-2 * s, (s * s).sum(-1, keepdim=True), one], dim=-1),
+                       torch.cat([normals, -(s * normals).sum(-1, keepdim=True), zero], dim=-1)], dim=-2)
+    squared, planes = (left @ right.transpose(-1, -2)).split(samples.shape[-2], dim=-1)  # (N, F, T, P) each
+    nearest = squared.amin(dim=-1).clamp(min=0).sqrt()
+    near = squared <= (nearest + SURFACE_SPACING).square()[..., None]
+    plane = torch.where(near, planes, float("-inf")).amax(dim=-1)
     # Outside, the surface is also no nearer than the nearest sample less the samples' spacing
     # (every surface point lies within about one spacing of a sample): this bounds the gap
     # beyond corners, where the planes of the faces meeting there all fall short of it.

@@ -7,9 +7,12 @@ import pytest
 import sapien
 import torch
 from gymnasium.utils.env_checker import check_env
+from mani_skill.envs.sapien_env import BaseEnv
 
 from maniskill_tactile import make_cpu_env, make_cpu_vec_env
-from maniskill_tactile.envs import TactileGraspEnv
+from maniskill_tactile.envs import TactileGraspEnv, tactile_grasp
+from maniskill_tactile.envs.rendering import crop_ground, hidden_outside_view, render_bodies
+from maniskill_tactile.robot.tactile_panda import REST_QPOS
 from maniskill_tactile.scripted import ScriptedGrasp
 from maniskill_tactile.tactile import TactileSpec, TouchState
 from conftest import scripted_episode
@@ -84,6 +87,45 @@ def test_zero_brdf_table_renders_the_same_pixels():
     env.close()
     assert pictures[0].std() > 0.05  # a real view of the table and the robot
     assert np.array_equal(*pictures)
+
+
+def test_what_the_software_renderer_skips_changes_no_pixel(monkeypatch):
+    """The wrist pictures with the bodies out of view hidden and the ground cropped to
+    GROUND_DRAWN_HALF_WIDTH_M (envs/rendering.py) are ManiSkill's, every body drawn on its whole
+    100 m ground, over random arm poses that look far over the floor. Both skips do act: bodies
+    are hidden, and a crop nearer than the far plane's reach changes the pictures."""
+    monkeypatch.setattr(tactile_grasp, "crop_ground", lambda ground, half_width: None)  # ManiSkill's ground
+    env = gym.make("TactileGrasp-v1", objects=["box:0.04x0.04x0.05"], obs_mode="rgb")
+    env.reset(seed=0)
+    base = env.unwrapped
+    low, high = base.agent.robot.get_qlimits()[0].T
+    poses = low + (high - low) * torch.rand((24, len(low)), generator=torch.Generator().manual_seed(0))
+    camera = base._sensors["hand_camera"]
+
+    def pictures(capture) -> np.ndarray:
+        shots = []
+        for qpos in poses:
+            base.agent.robot.set_qpos(qpos)
+            base.scene.update_render()
+            capture()
+            shots.append(camera.get_obs(rgb=True, depth=False, segmentation=False, position=False)["rgb"].numpy())
+        return np.stack(shots)
+
+    whole = pictures(lambda: BaseEnv.capture_sensor_data(base))
+    culled = pictures(base.capture_sensor_data)
+    base.agent.robot.set_qpos(torch.as_tensor(REST_QPOS))  # the hand over the table, looking down
+    with hidden_outside_view([camera], base.scene.sub_scenes):
+        hidden = [body.entity.name for body in render_bodies(base.scene.sub_scenes[0]) if body.visibility == 0]
+    ground = base.table_scene.ground
+    crop_ground(ground, tactile_grasp.GROUND_DRAWN_HALF_WIDTH_M)
+    cropped = pictures(base.capture_sensor_data)
+    crop_ground(ground, 5.0)
+    too_near = pictures(base.capture_sensor_data)
+    env.close()
+    assert np.array_equal(whole, culled)
+    assert np.array_equal(whole, cropped)
+    assert not np.array_equal(whole, too_near)
+    assert "panda_link1" in hidden and "panda_hand" not in hidden  # the wrist camera looks past the hand's fingers
 
 
 def test_tactile_zero_before_contact_and_opposite_while_holding(box_env):

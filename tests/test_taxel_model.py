@@ -15,6 +15,7 @@ from scipy.spatial.transform import Rotation
 
 from maniskill_tactile.objects.geometry import surface_samples
 from maniskill_tactile.robot.taxels import ROWS, X_HALF, Z_HIGH, Z_LOW, sensing_points
+from maniskill_tactile.rotations import quaternion_to_matrix
 from maniskill_tactile.tactile import CONTACT_GAP, SKIN_INDENTATION, taxel_field, taxel_weights
 
 HEIGHT = 1.0  # m: contacts are built this far above the table, so only the object touches
@@ -295,3 +296,14 @@ def _quat_matrix(q: torch.Tensor) -> torch.Tensor:
 
 def _rotation(links) -> torch.Tensor:
     return torch.stack([_quat_matrix(link.pose.q[0]) for link in links])
+
+
+def test_quaternion_to_matrix_is_scipys_rotation_at_any_norm_and_batch_shape():
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(5, 7, 4)) * rng.uniform(0.1, 10, size=(5, 7, 1))  # w x y z, not unit
+    ours = quaternion_to_matrix(torch.as_tensor(q)).numpy()
+    reference = Rotation.from_quat(q.reshape(-1, 4)[:, [1, 2, 3, 0]]).as_matrix().reshape(5, 7, 3, 3)
+    assert ours.shape == (5, 7, 3, 3)
+    np.testing.assert_allclose(ours, reference, atol=1e-12)
+    single = quaternion_to_matrix(torch.tensor([0.0, 0.0, 0.0, 2.0]))  # 180 degrees about z
+    assert torch.equal(single, torch.diag(torch.tensor([-1.0, -1.0, 1.0])))

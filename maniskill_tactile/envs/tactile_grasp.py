@@ -8,7 +8,7 @@ import sapien
 import torch
 
 from mani_skill.envs.sapien_env import BaseEnv
-from mani_skill.sensors.camera import CameraConfig
+from mani_skill.sensors.camera import Camera, CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.scene_builder.table import TableSceneBuilder
@@ -18,7 +18,7 @@ from mani_skill.utils.structs.types import GPUMemoryConfig, SceneConfig, SimConf
 
 from maniskill_tactile.config import ENV_OPTIONS, EnvConfig
 from maniskill_tactile.envs.contacts import FingerContacts, read_finger_contacts
-from maniskill_tactile.envs.rendering import skip_brdf_table
+from maniskill_tactile.envs.rendering import crop_ground, hidden_outside_view, skip_brdf_table
 from maniskill_tactile.envs.visual_noise import PoseNoise
 from maniskill_tactile.kinematics import ArmIK
 from maniskill_tactile.objects import ObjectSpec, resolve_object
@@ -43,6 +43,10 @@ WRIST_CAMERA = "hand_camera"
 CONTACT_THRESHOLD_N = 0.05
 GRASP_REWARD = 1000.0
 CONTACT_OFFSET = 2e-3  # m (ManiSkill's default: 2e-2)
+CAMERA_FAR_M = 10.0  # the cameras' far plane
+# The ground a camera can see: the far plane's corners (the wrist camera's 90 degrees: far x sqrt(3)
+# away) from a camera within 2 m of the origin (the arm's reach from its base).
+GROUND_DRAWN_HALF_WIDTH_M = CAMERA_FAR_M * np.sqrt(3) + 2.0
 
 
 @register_env("TactileGrasp-v1", max_episode_steps=None)
@@ -130,18 +134,25 @@ class TactileGraspEnv(BaseEnv):
     def _default_sensor_configs(self):
         return [
             CameraConfig(WRIST_CAMERA, sapien.Pose(), self.config.wrist_camera_size, self.config.wrist_camera_size,
-                         fov=np.pi / 2, near=0.01, far=10, mount=self.agent.robot.links_map["camera_link"])
+                         fov=np.pi / 2, near=0.01, far=CAMERA_FAR_M, mount=self.agent.robot.links_map["camera_link"])
         ]
 
     @property
     def _default_human_render_camera_configs(self):
         pose = sapien_utils.look_at([0.3, 0.4, 0.35], [-0.1, 0.0, 0.1])
         size = self.config.outside_camera_size
-        return CameraConfig("render_camera", pose, size, size, 1.0, 0.01, 10)
+        return CameraConfig("render_camera", pose, size, size, 1.0, 0.01, CAMERA_FAR_M)
 
     def _setup_sensors(self, options: dict):
         super()._setup_sensors(options)
         skip_brdf_table([*self._sensors.values(), *self._human_render_cameras.values()])
+
+    def capture_sensor_data(self):
+        if self.gpu_sim_enabled:  # a GPU's renderer does not pay for the bodies out of view
+            return super().capture_sensor_data()
+        cameras = [sensor for sensor in self._sensors.values() if isinstance(sensor, Camera)]
+        with hidden_outside_view(cameras, self.scene.sub_scenes):
+            super().capture_sensor_data()
 
     # ------------------------------------------------------------------ scene
     def _load_agent(self, options: dict):
@@ -150,6 +161,7 @@ class TactileGraspEnv(BaseEnv):
     def _load_scene(self, options: dict):
         self.table_scene = TableSceneBuilder(self, robot_init_qpos_noise=0)
         self.table_scene.build()
+        crop_ground(self.table_scene.ground, GROUND_DRAWN_HALF_WIDTH_M)
         self.table_materials = [_table_materials(entity) for entity in self.table_scene.table._objs]
 
         index = options.get("object_index")  # reset(options=dict(reconfigure=True, object_index=...))
