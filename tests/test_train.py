@@ -123,7 +123,7 @@ def test_image_mode_with_the_object_pose_keeps_it_beside_the_embeddings(tiny_enc
         obs = base.step(policy.act(obs))[0]
     x = policy.input(obs)
     assert x.shape[1] == 16 * 5 + 7 * 5 + 8 * 5 + 1 == policy.input.size
-    assert torch.equal(x[:, 16 * 5:16 * 5 + 7 * 5], base.perceived_object_state()[0])
+    assert torch.equal(x[:, 16 * 5:16 * 5 + 7 * 5], base.perceived_object_pose())
     env.close()
 
 

@@ -270,7 +270,7 @@ class TactileGraspEnv(BaseEnv):
             gripper_width=qpos[:, 7:8] + qpos[:, 8:9],
             tactile=self._tactile_state(),
             time_remaining=(1 - self.elapsed_steps.float() / self.episode_steps)[:, None],
-            object_pose=self.noisy_object_pose(),  # observed in state modes; see perceived_object_state
+            object_pose=self.noisy_object_pose(),  # observed in state modes; see perceived_object_pose
         )
         return frame
 
@@ -301,13 +301,17 @@ class TactileGraspEnv(BaseEnv):
     def _get_obs_extra(self, info: dict):
         obs = dict(tactile=self._stacked("tactile"), time_remaining=self._stacked("time_remaining"))
         if self.obs_mode in ("state", "state_dict"):
-            obs["object_pose"], obs["object_id"] = self.perceived_object_state()
+            obs["object_pose"], obs["object_id"] = self.perceived_object_pose(), self.object_one_hot()
         return obs
 
-    def perceived_object_state(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """What the state-based experiments perceive, in any obs mode: the noisy object pose of the
-        last `frame_stack` steps (N, 7F) and the object's one-hot id (N, number of objects)."""
-        return self._stacked("object_pose"), torch.nn.functional.one_hot(self.object_index, len(self.object_specs)).float()
+    def perceived_object_pose(self) -> torch.Tensor:
+        """What the state-based experiments perceive of the object, in any obs mode: its noisy pose
+        over the last `frame_stack` steps (N, 7F)."""
+        return self._stacked("object_pose")
+
+    def object_one_hot(self) -> torch.Tensor:
+        """(N, number of objects) the object's one-hot id, the state-based experiments' other input."""
+        return torch.nn.functional.one_hot(self.object_index, len(self.object_specs)).float()
 
     def noisy_object_pose(self) -> torch.Tensor:
         """(N, 7) object pose as perception reports it: true position + offset + OU noise."""

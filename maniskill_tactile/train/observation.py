@@ -64,9 +64,9 @@ class PolicyInput:
         if self.encoder is not None:
             perception = self._stacked_embeddings(obs["sensor_data"][WRIST_CAMERA]["rgb"])
             if self.object_pose:
-                perception = torch.cat([perception.to(base.device), base.perceived_object_state()[0]], dim=1)
+                perception = torch.cat([perception.to(base.device), base.perceived_object_pose()], dim=1)
         else:
-            perception = torch.cat(base.perceived_object_state(), dim=1)
+            perception = torch.cat([base.perceived_object_pose(), base.object_one_hot()], dim=1)
         agent, extra = obs["agent"], obs["extra"]
         proprio = torch.cat([agent["tcp_pose"].reshape(-1, frames, 7), agent["gripper_width"].reshape(-1, frames, 1)],
                             dim=2).flatten(1)
