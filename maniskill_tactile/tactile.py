@@ -145,12 +145,12 @@ def tactile_field(
     sensing_points: (2, 50, 3) the taxels' sensing points, each finger's frame.
     surface_points, surface_normals: (B, P, 3) the object's surface samples, object frame.
     """
-    touching = state.net_force.norm(dim=-1).amax(dim=-1) > 0
-    if touching.all():  # the usual step of one env: nothing to gather
+    b = state.net_force.shape[0]
+    rows = (state.net_force.norm(dim=-1).amax(dim=-1) > 0).nonzero()[:, 0]
+    if len(rows) == b:  # the usual step of one env: nothing to gather
         return _touching_field(state, sensing_points, surface_points, surface_normals)
-    field = state.net_force.new_zeros((len(touching), *sensing_points.shape))
-    if touching.any():
-        rows = touching.nonzero()[:, 0]
+    field = state.net_force.new_zeros((b, *sensing_points.shape))
+    if len(rows):
         field[rows] = _touching_field(state.rows(rows), sensing_points, surface_points[rows], surface_normals[rows])
     return field
 

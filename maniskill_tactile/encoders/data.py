@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from maniskill_tactile.data.schema import TACTILE_FIELD_SHAPE, WRIST_KEY
+from maniskill_tactile.rotations import quaternion_to_matrix
 
 OBJECT_RANGE_M = 0.6
 """the position targets count where the object is at most this far from the TCP: episodes start
@@ -73,22 +74,11 @@ class Frames:
         return np.where(self.episode[later] == self.episode[index], later, index)
 
 
-def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    """(N, 4) unit quaternions w x y z -> (N, 3, 3) rotation matrices."""
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], 1)
-
-
 def relative_pose(tcp_pose: np.ndarray, object_pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """World poses (N, 7: x y z qw qx qy qz) -> the object's position (N, 3) and rotation (N, 6) in the TCP frame."""
-    tcp_rotation = quaternion_to_matrix(tcp_pose[:, 3:])
+    tcp_rotation = quaternion_to_matrix(torch.from_numpy(tcp_pose[:, 3:])).numpy()
     position = np.einsum("nji,nj->ni", tcp_rotation, object_pose[:, :3] - tcp_pose[:, :3])
-    rotation = np.einsum("nji,njk->nik", tcp_rotation, quaternion_to_matrix(object_pose[:, 3:]))
+    rotation = np.einsum("nji,njk->nik", tcp_rotation, quaternion_to_matrix(torch.from_numpy(object_pose[:, 3:])).numpy())
     return position, rotation[:, :, :2].transpose(0, 2, 1).reshape(-1, 6)
 
 
