@@ -39,12 +39,18 @@ ROWS = [
 
 
 def _ours(objects: str, obs_mode: str, tactile: str, size: int) -> float:
-    """Seconds spent in env.step over STEPS scripted-grasp steps (the API both trees share)."""
     from maniskill_tactile.cpu_env import configure_env_process, make_cpu_env
-    from maniskill_tactile.scripted import ScriptedGrasp
 
     configure_env_process()
-    env = make_cpu_env(obs_mode=obs_mode, objects=(objects,), tactile=tactile, taxel_count=12, wrist_camera_size=size)
+    return timed_scripted_steps(make_cpu_env(obs_mode=obs_mode, objects=(objects,), tactile=tactile, taxel_count=12,
+                                             wrist_camera_size=size))
+
+
+def timed_scripted_steps(env) -> float:
+    """Seconds spent in env.step over STEPS scripted-grasp steps after WARMUP ones (resets not
+    timed; the API both trees share); closes the env."""
+    from maniskill_tactile.scripted import ScriptedGrasp
+
     base, policy, timed, done, seed = env.unwrapped, None, 0.0, True, 0
     for i in range(WARMUP + STEPS):
         if done:
@@ -107,7 +113,8 @@ def measure_in(tree: Path, row: tuple) -> float:
 
 
 def main(before_ref: str, objects: list[str] | None):
-    os.environ.setdefault("MS_ASSET_DIR", str(SHARED_ASSETS))
+    # Absolute: the 'before' tree's processes run in its own folder.
+    os.environ["MS_ASSET_DIR"] = str(Path(os.environ.get("MS_ASSET_DIR", SHARED_ASSETS)).resolve())
     ycb = (Path(os.environ["MS_ASSET_DIR"]) / "data/assets/mani_skill2_ycb").is_dir()
     rows = [r for r in ROWS if (ycb or not r[0].startswith("ycb")) and (not objects or r[0] in objects)]
     if not rows:

@@ -1,9 +1,12 @@
 """Training speed on TactileGrasp-v1 (state mode, 3 primitive objects, tactile V): env steps/s
 while training at one gradient update per env step with the paper's sizes (MLP [256, 256, 512],
 batch 256), for our SAC and MPO in the training loop (2 env processes; updates overlap the
-simulation), against stable-baselines3's SAC on one env in this process (the issue's reference:
-24.8 env steps/s); bare stepping of the same training envs; and the frozen encoder's share of an
-image-mode env step. Target: >= 50 env steps/s for our SAC, >= 1.7x SB3's.
+simulation; SAC's learner as `mstactile train` runs it: its two halves overlapped, on half the
+cores each), against stable-baselines3's SAC on one env in this process (the issue's reference:
+24.8 env steps/s), the two measured alternately twice (ours, SB3, ours, SB3: the VM's speed
+drifts by 10-30% within minutes; the better of each is compared); bare stepping of the same
+training envs; and the frozen encoder's share of an image-mode env step. Target: >= 50 env
+steps/s for our SAC, >= 1.7x SB3's.
 
     bench/run.sh train         # --steps N to change the measured steps
 """
@@ -123,8 +126,8 @@ def encoder_share(steps: int = 100) -> tuple[float, float]:
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1500, help="timed env steps per measurement")
-    parser.add_argument("--threads", type=int, default=1,
-                        help="torch threads of the learner and of SB3 (`mstactile train` leaves torch's default)")
+    parser.add_argument("--threads", type=int, default=torch.get_num_threads(),
+                        help="torch threads of SB3 and of our MPO (default: torch's, all cores)")
     args = parser.parse_args()
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     from maniskill_tactile.cpu_env import configure_env_process
@@ -133,21 +136,25 @@ def main():
     torch.set_num_threads(args.threads)
     steal_before = cpu_steal()
     bare = bare_steps_per_second(args.steps)
-    sac, sac_updates = loop_steps_per_second("sac", args.steps)
+    pairs = [(loop_steps_per_second("sac", args.steps), sb3_steps_per_second(args.steps)) for _ in range(2)]
+    (sac, sac_updates), sb3 = max(ours for ours, _ in pairs), max(theirs for _, theirs in pairs)
     mpo, mpo_updates = loop_steps_per_second("mpo", args.steps)
-    sb3 = sb3_steps_per_second(args.steps)
     step_ms, share = encoder_share()
     stolen = stolen_share(steal_before)
     results = dict(bare_env_steps_per_s=bare, sac_env_steps_per_s=sac, sac_updates_per_s=sac_updates,
+                   pairs=[dict(sac=ours[0], sb3=theirs) for ours, theirs in pairs],
                    mpo_env_steps_per_s=mpo, mpo_updates_per_s=mpo_updates, sb3_sac_env_steps_per_s=sb3,
                    ours_over_sb3=sac / sb3, image_step_ms=step_ms, encoder_share=share,
                    cpu_steal=stolen, threads=args.threads)
     print(f"bare training envs (2 processes, random actions): {bare:.1f} env steps/s")
+    for i, ((ours, _), theirs) in enumerate(pairs, 1):
+        print(f"pair {i}: our SAC {ours:.1f}, SB3 SAC {theirs:.1f} env steps/s ({ours / theirs:.2f})")
     print(f"our SAC, 1 update/step: {sac:.1f} env steps/s ({sac_updates:.1f} updates/s)  target >= 50")
     print(f"our MPO, 1 update/step: {mpo:.1f} env steps/s ({mpo_updates:.1f} updates/s)")
     print(f"SB3 SAC, 1 update/step, one env: {sb3:.1f} env steps/s; ours / SB3 = {sac / sb3:.2f}  target >= 1.7")
     print(f"image mode (64 px conv encoder): {step_ms:.1f} ms per env step, {share:.0%} of it in the encoder")
-    print(f"learner threads: {args.threads}; CPU steal meanwhile: {stolen:.0%}")
+    print(f"torch threads: SB3 and MPO {args.threads}, our SAC's two halves {max(1, len(os.sched_getaffinity(0)) // 2)} "
+          f"each; CPU steal meanwhile: {stolen:.0%}")
     out = Path(__file__).parent / "results" / "train.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(results, indent=1))

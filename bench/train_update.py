@@ -1,8 +1,10 @@
 """Gradient updates/s of our SAC, stable-baselines3's SAC and our MPO at the paper's sizes.
 
 MLP [256, 256, 512], batch 256, a 400-float observation and 8 actions (about the size of the
-frozen-encoder policy input), random data; one torch thread unless --threads. The issue's
-reference: SB3's update ~35 ms on this CPU (one such MLP's forward + backward + Adam ~4 ms).
+frozen-encoder policy input), random data; one torch thread unless --threads (our overlapped
+SAC: half of them for each of its two halves, at least one; with --threads 2 every row uses two
+cores). The rows alternate twice and each keeps its better figure. The issue's reference: SB3's
+update ~35 ms on this CPU (one such MLP's forward + backward + Adam ~4 ms).
 """
 
 import argparse
@@ -73,21 +75,32 @@ def main():
     count = 10 if args.quick else args.updates
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    rows = {
-        "SAC (ours)": timed(ours(SACAgent(OBS_DIM, ACTION_DIM, SACConfig(hidden=HIDDEN))), count),
-        "SAC (stable-baselines3)": timed(sb3(), count),
-        "MPO (ours, 20 samples)": timed(ours(MPOAgent(OBS_DIM, ACTION_DIM, MPOConfig(hidden=HIDDEN))), count),
+    half = max(1, args.threads // 2)  # as `mstactile train` runs the overlapped halves: the same cores in all
+    overlapped_name = f"SAC (ours, overlapped, {half}+{half} thr.)"
+    updates = {
+        "SAC (ours)": (ours(SACAgent(OBS_DIM, ACTION_DIM, SACConfig(hidden=HIDDEN, overlap=False))), args.threads),
+        "SAC (stable-baselines3)": (sb3(), args.threads),
+        overlapped_name: (ours(SACAgent(OBS_DIM, ACTION_DIM, SACConfig(hidden=HIDDEN, overlap=True))), half),
+        "MPO (ours, 20 samples)": (ours(MPOAgent(OBS_DIM, ACTION_DIM, MPOConfig(hidden=HIDDEN))), args.threads),
     }
-    print(f"obs {OBS_DIM}, actions {ACTION_DIM}, batch {BATCH}, MLP {HIDDEN}, {args.threads} torch thread(s), "
-          f"{count} timed updates each")
-    print(f"{'agent':<26} {'updates/s':>10} {'ms/update':>10}")
+    rows = dict.fromkeys(updates, 0.0)
+    for _ in range(2):  # alternated, the better of the two kept: the VM's speed drifts within minutes
+        for name, (update, threads) in updates.items():
+            torch.set_num_threads(threads)
+            rows[name] = max(rows[name], timed(update, count))
+    torch.set_num_threads(args.threads)
+    print(f"obs {OBS_DIM}, actions {ACTION_DIM}, batch {BATCH}, MLP {HIDDEN}, {args.threads} torch thread(s) "
+          f"(the overlapped SAC: {half} for each half), {count} timed updates each")
+    print(f"{'agent':<34} {'updates/s':>10} {'ms/update':>10}")
     for name, rate in rows.items():
-        print(f"{name:<26} {rate:>10.1f} {1000 / rate:>10.1f}")
+        print(f"{name:<34} {rate:>10.1f} {1000 / rate:>10.1f}")
     ratio = rows["SAC (ours)"] / rows["SAC (stable-baselines3)"]
-    print(f"ours / SB3 (SAC updates/s): {ratio:.2f}")
+    overlapped = rows[overlapped_name] / rows["SAC (stable-baselines3)"]
+    print(f"ours / SB3 (SAC updates/s): {ratio:.2f} one half after the other, {overlapped:.2f} overlapped")
     out = Path(__file__).parent / "results" / "train_update.json"
     out.parent.mkdir(exist_ok=True)
-    out.write_text(json.dumps(dict(updates_per_s=rows, ours_over_sb3=ratio, threads=args.threads, updates=count), indent=1))
+    out.write_text(json.dumps(dict(updates_per_s=rows, ours_over_sb3=ratio, overlapped_over_sb3=overlapped,
+                                   threads=args.threads, updates=count), indent=1))
     print(f"wrote {out}")
 
 

@@ -20,7 +20,7 @@ from maniskill_tactile.tactile import TactileRange, TactileSpec
 
 
 DEFAULT_MAX_HULLS = 32  # bench/collision_models.py: the grasp outcomes of the source hulls
-DEFAULT_MAX_VISUAL_FACES = 4096  # above every built-in object's (at most ~2.1K); a quarter of a YCB mesh's
+DEFAULT_MAX_VISUAL_FACES = 1024  # bench/visual_faces.py: ~1.2x YCB steps/s against 4096, pictures within 2/255
 FINGER_COLLISIONS = ("taxels", "pad")
 DEFAULT_FINGER_COLLISION = "pad"  # bench/collision_models.py: same success or better, no force spikes
 

@@ -1,5 +1,7 @@
 """Our SAC (and its critic ensemble), and the SB3 reference subclass keeping two learning rates."""
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -99,12 +101,12 @@ def test_bc_loss_counts_only_demo_rows_the_critic_prefers():
     mean_action = torch.tanh(agent.actor.net(batch.obs).chunk(2, -1)[0])
     q_demo = torch.tensor([9., 9., 9., 9., 2., 0., 5., 1.])
     q_pi = torch.tensor([0., 0., 0., 0., 1., 1., 1., 1.])  # rows 4 and 6 pass the filter; 0-3 are no demos
-    loss, share = agent._bc_loss(batch, q_demo, q_pi, mean_action)
+    loss, share = agent._bc_loss(batch, lambda: q_demo, q_pi, mean_action)
     error = ((mean_action - batch.action) ** 2).sum(-1)
     torch.testing.assert_close(loss, (error[4] + error[6]) / 4)
     assert share.item() == 0.5
     agent.cfg.bc_q_filter = False
-    loss, share = agent._bc_loss(batch, q_demo, q_pi, mean_action)
+    loss, share = agent._bc_loss(batch, lambda: q_demo, q_pi, mean_action)
     torch.testing.assert_close(loss, error[4:].mean())
     assert share.item() == 1
 
@@ -149,3 +151,38 @@ def test_sb3_subclass_keeps_separate_learning_rates():
     assert [g["lr"] for g in model.actor.optimizer.param_groups] == [1e-4]
     assert [g["lr"] for g in model.critic.optimizer.param_groups] == [1e-3]
     assert [g["lr"] for g in model.ent_coef_optimizer.param_groups] == [pytest.approx(3e-4)]
+
+
+@pytest.mark.parametrize("cfg", [SMALL, SACConfig(hidden=[32, 32], bc_weight=10.0)], ids=["sac", "bc_q_filter"])
+def test_overlapped_halves_give_the_same_numbers_as_one_after_the_other(cfg, one_torch_thread):  # noqa: F811
+    runs = []
+    for overlap in (True, False):
+        torch.manual_seed(0)
+        agent = SACAgent(4, 2, SACConfig(**vars(cfg) | dict(overlap=overlap)))
+        assert (agent._helper is not None) == overlap
+        logs = [agent.update(demo_batch(seed=seed)) for seed in range(5)]
+        runs.append((logs, agent.state_dict()))
+    (logs, state), (sequential_logs, sequential_state) = runs
+    assert logs == sequential_logs
+    for name in ("actor", "critic", "target_critic"):
+        assert all(torch.equal(a, b) for a, b in zip(state[name].values(), sequential_state[name].values()))
+
+
+def test_actor_follows_the_critic_before_the_step():
+    """Both halves start from the same parameters: the actor's gradient is the one through the
+    critics as they were before the critic's step."""
+    torch.manual_seed(0)
+    agent = SACAgent(4, 2, SMALL)
+    batch = random_batch()
+    critic_before, actor_before = copy.deepcopy(agent.critic), copy.deepcopy(agent.actor)
+    torch.manual_seed(1)
+    agent.update(batch)
+    torch.manual_seed(1)
+    _, noise = torch.randn((2, len(batch.obs), 2)).unbind(0)
+    action, log_prob, _ = actor_before.sample(batch.obs, noise=noise)
+    q = critic_before(batch.obs, action, detach_params=True).min(0).values
+    (SMALL.init_alpha * log_prob - q).mean().backward()
+    for expected, got in zip(actor_before.parameters(), agent.actor.parameters()):
+        torch.testing.assert_close(got.grad, expected.grad)
+    stepped_critic_q = agent.critic(batch.obs, action.detach()).min(0).values
+    assert not torch.allclose(stepped_critic_q, q)  # the step did move the critics

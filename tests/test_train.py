@@ -2,6 +2,7 @@
 the frozen encoder on the image path, and bad input."""
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +26,7 @@ from maniskill_tactile.train.observation import PolicyInput
 from maniskill_tactile.train.replay import ReplayBuffer
 from maniskill_tactile.train.sac import SACAgent, SACConfig
 from maniskill_tactile.train.policy import load_trained_policy
-from maniskill_tactile.train.stage import TrainConfig, run_train
+from maniskill_tactile.train.stage import TrainConfig, learner_threads, run_train
 
 OBJECTS = ["box:0.04x0.04x0.05", "cylinder:0.022x0.09"]
 SMALL = ["--preset", "smoke", "--episode-steps", "20", "--total-steps", "120", "--learning-starts", "40",
@@ -68,6 +69,17 @@ def test_smoke_run_writes_a_policy_that_loads_and_acts(algorithm, options, tmp_p
     assert record.frames == 20 and np.isfinite(actions).all()
     assert (actions >= POLICY_ACTION_LOW - 1e-6).all() and (actions <= POLICY_ACTION_HIGH + 1e-6).all()
     env.close()
+
+
+@pytest.mark.parametrize("algorithm,overlap,device,halves", [("sac", True, "cpu", True), ("sac", False, "cpu", False),
+                                                            ("mpo", True, "cpu", False), ("sac", True, "cuda", False)])
+def test_the_learner_gives_overlapped_sac_halves_half_the_cores_and_then_restores(algorithm, overlap, device, halves):
+    before = torch.get_num_threads()
+    cfg = TrainConfig(algorithm=algorithm, sac=SACConfig(overlap=overlap), loop=LoopConfig(device=device))
+    with learner_threads(cfg):
+        during = torch.get_num_threads()
+    assert during == (max(1, len(os.sched_getaffinity(0)) // 2) if halves else before)
+    assert torch.get_num_threads() == before
 
 
 def test_resume_continues_the_step_count_and_the_buffer(tmp_path):

@@ -4,7 +4,10 @@ Why our own: stable-baselines3's SAC update costs ~35 ms at the paper's sizes on
 CPU while one such MLP's forward + backward + Adam step takes ~4 ms (issue 15). Here the twin
 critics run as one batched pass (`CriticEnsemble`), the actor's loss reads the critics through
 detached weights (no gradient for them is computed), the target networks are updated with one
-fused lerp, and the logged scalars leave the device in one transfer.
+fused lerp, and the logged scalars leave the device in one transfer. The critic's and the actor's
+gradients are both taken from the parameters before the step (as in the original SAC, whose
+updates are simultaneous; SB3 and CleanRL step the critic first), so on a CPU the two halves run
+on two threads at once (`overlap`), which pays on a 2-core machine (bench/train.py).
 `sb3_sac.SB3SAC` is the stable-baselines3 reference with the same separate learning rates.
 
 Optionally (`bc_weight` > 0) the actor also imitates the demonstrations, by default only where
@@ -17,7 +20,9 @@ learned the value of a grasp from the demos alone (bench/results/2026-12-16-lear
 
 import copy
 import math
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import Callable
 
 import torch
 import torch.nn.functional as F
@@ -57,6 +62,9 @@ class SACConfig:
     """weight of the behaviour-cloning loss on the demo rows of a batch (0: plain SAC)"""
     bc_q_filter: bool = True
     """clone only the demo rows whose action the critic values above the actor's (Nair et al.'s Q-filter)"""
+    overlap: bool = True
+    """on a CPU, compute the critic's and the actor's gradients on two threads at once (the same
+    numbers as one after the other; give torch half the cores, as `mstactile train` does)"""
 
     def check(self) -> None:
         check_options(self, "sac", positive=("actor_lr", "critic_lr", "alpha_lr", "init_alpha"),
@@ -78,11 +86,14 @@ class SquashedGaussianActor(nn.Module):
         action, log_prob, _ = self.sample(obs, deterministic)
         return action, log_prob
 
-    def sample(self, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """-> (action in (-1, 1), its log density, the deterministic action tanh(mean))."""
+    def sample(self, obs: torch.Tensor, deterministic: bool = False,
+               noise: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """-> (action in (-1, 1), its log density, the deterministic action tanh(mean)); `noise`:
+        the standard normal draw (default: a fresh one)."""
         mean, log_std = self.net(obs).chunk(2, dim=-1)
         log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
-        noise = torch.zeros_like(mean) if deterministic else torch.randn_like(mean)
+        if noise is None:
+            noise = torch.zeros_like(mean) if deterministic else torch.randn_like(mean)
         pre_tanh = mean + log_std.exp() * noise
         log_prob = (-0.5 * noise ** 2 - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
         # log |d tanh(u) / du| = 2 (log 2 - u - softplus(-2u)), numerically stable
@@ -102,7 +113,8 @@ class SACAgent:
         self.actor_optimizer = adam(self.actor.parameters(), lr=cfg.actor_lr)
         self.critic_optimizer = adam(self.critic.parameters(), lr=cfg.critic_lr)
         self.alpha_optimizer = adam([self.log_alpha], lr=cfg.alpha_lr)
-        self.num_updates = 0
+        self.action_dim, self.num_updates = action_dim, 0
+        self._helper = ThreadPoolExecutor(1, "sac-critic") if cfg.overlap and self.device.type == "cpu" else None
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
@@ -110,25 +122,16 @@ class SACAgent:
 
     def update(self, batch: Batch) -> dict[str, float]:
         alpha = self.log_alpha.exp().detach()
-        with torch.no_grad():
-            next_action, next_log_prob = self.actor(batch.next_obs)
-            next_q = self.target_critic(batch.next_obs, next_action).min(0).values
-            critic_target = batch.reward + batch.discount * (next_q - alpha * next_log_prob)
-        q = self.critic(batch.obs, batch.action)  # (E, B)
-        critic_loss = 0.5 * ((q - critic_target) ** 2).mean(1).sum()  # SB3's scale: sum over critics of MSE / 2
-        self.critic_optimizer.zero_grad()
-        critic_loss.backward()
+        # Both halves' noise is drawn here, in a fixed order: threads must not race for the generator.
+        next_noise, noise = torch.randn((2, len(batch.obs), self.action_dim), device=self.device).unbind(0)
+        if self._helper is not None:
+            critic_half = self._helper.submit(self._critic_gradients, batch, alpha, next_noise)
+        else:
+            critic_half = Future()
+            critic_half.set_result(self._critic_gradients(batch, alpha, next_noise))
+        actor_loss, log_prob, bc_loss, bc_share = self._actor_gradients(batch, alpha, noise, critic_half)
+        critic_loss, q = critic_half.result()
         self.critic_optimizer.step()
-
-        action, log_prob, mean_action = self.actor.sample(batch.obs)
-        q_pi = self.critic(batch.obs, action, detach_params=True).min(0).values
-        actor_loss = (alpha * log_prob - q_pi).mean()
-        bc_loss, bc_share = self._bc_loss(batch, q.detach().min(0).values, q_pi.detach(), mean_action)
-        # With cloning, SAC's term is divided by the batch's mean |Q| (TD3+BC's normalization,
-        # Fujimoto & Gu 2021), so bc_weight weighs the two whatever the reward scale.
-        q_scale = q_pi.detach().abs().mean().clamp(min=1e-6) if self.cfg.bc_weight > 0 else 1.0
-        self.actor_optimizer.zero_grad()
-        (actor_loss / q_scale + self.cfg.bc_weight * bc_loss).backward()
         self.actor_optimizer.step()
 
         alpha_loss = -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean()
@@ -143,16 +146,45 @@ class SACAgent:
         logs = torch.stack([critic_loss, actor_loss, alpha, q.mean(), -log_prob.mean(), bc_loss, bc_share]).detach().tolist()
         return dict(zip(("critic_loss", "actor_loss", "alpha", "q", "entropy", "bc_loss", "bc_share"), logs))
 
-    def _bc_loss(self, batch: Batch, q_demo: torch.Tensor, q_pi: torch.Tensor,
+    def _critic_gradients(self, batch: Batch, alpha: torch.Tensor,
+                          next_noise: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The critics' TD loss and its gradients (into the critics' .grad); -> (loss, Q (E, B))."""
+        with torch.no_grad():
+            next_action, next_log_prob, _ = self.actor.sample(batch.next_obs, noise=next_noise)
+            next_q = self.target_critic(batch.next_obs, next_action).min(0).values
+            critic_target = batch.reward + batch.discount * (next_q - alpha * next_log_prob)
+        q = self.critic(batch.obs, batch.action)  # (E, B)
+        critic_loss = 0.5 * ((q - critic_target) ** 2).mean(1).sum()  # SB3's scale: sum over critics of MSE / 2
+        self.critic_optimizer.zero_grad()
+        critic_loss.backward()
+        return critic_loss.detach(), q.detach()
+
+    def _actor_gradients(self, batch: Batch, alpha: torch.Tensor, noise: torch.Tensor,
+                         critic_half: Future) -> tuple[torch.Tensor, ...]:
+        """The actor's loss and its gradients (into the actor's .grad), through the critics' weights
+        before this update's step; -> (SAC's actor loss, log densities, BC loss, BC share)."""
+        action, log_prob, mean_action = self.actor.sample(batch.obs, noise=noise)
+        q_pi = self.critic(batch.obs, action, detach_params=True).min(0).values
+        actor_loss = (alpha * log_prob - q_pi).mean()
+        bc_loss, bc_share = self._bc_loss(batch, lambda: critic_half.result()[1].min(0).values, q_pi.detach(),
+                                          mean_action)
+        # With cloning, SAC's term is divided by the batch's mean |Q| (TD3+BC's normalization,
+        # Fujimoto & Gu 2021), so bc_weight weighs the two whatever the reward scale.
+        q_scale = q_pi.detach().abs().mean().clamp(min=1e-6) if self.cfg.bc_weight > 0 else 1.0
+        self.actor_optimizer.zero_grad()
+        (actor_loss / q_scale + self.cfg.bc_weight * bc_loss).backward()
+        return actor_loss.detach(), log_prob, bc_loss, bc_share
+
+    def _bc_loss(self, batch: Batch, q_demo: Callable[[], torch.Tensor], q_pi: torch.Tensor,
                  mean_action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """-> (squared error of the actor's deterministic action to the demo's, summed over action
         dims and averaged over the demo rows, with the Q-filter counting only rows whose demo action
-        the critic values above the actor's (its values before this update's step); the share of
-        demo rows counted)."""
+        the critic values above the actor's (its values before this update's step; `q_demo()` waits
+        for them); the share of demo rows counted)."""
         if self.cfg.bc_weight == 0 or batch.demo is None or not batch.demo.any():
             zero = torch.zeros((), device=self.device)
             return zero, zero
-        counted = batch.demo & (q_demo > q_pi) if self.cfg.bc_q_filter else batch.demo
+        counted = batch.demo & (q_demo() > q_pi) if self.cfg.bc_q_filter else batch.demo
         error = ((mean_action - batch.action) ** 2).sum(-1)
         rows = batch.demo.sum()
         return (error * counted).sum() / rows, counted.sum() / rows

@@ -9,8 +9,10 @@ and `collect` load as `checkpoint:OUT/policy`).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
+import os
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -162,9 +164,27 @@ def run_train(cfg: TrainConfig) -> int:
             save_policy(run_dir / POLICY_FOLDER, cfg.algorithm, agent, agent_cfg, cfg.env, cfg.encoder,
                         cfg.object_pose_input, obs_dim, action_space.low, action_space.high, env_steps)
 
-        counters = train(envs, agent, replay, cfg.loop, cfg.out, fill_demo if cfg.demo_episodes else None, write_policy)
+        with learner_threads(cfg):
+            counters = train(envs, agent, replay, cfg.loop, cfg.out, fill_demo if cfg.demo_episodes else None,
+                             write_policy)
     finally:
         envs.close()
     print(f"trained {counters['env_steps']} env steps, {counters['updates']} updates, {counters['episodes']} "
           f"episodes; policy in {(cfg.out / POLICY_FOLDER).resolve()}")
     return 0
+
+
+@contextlib.contextmanager
+def learner_threads(cfg: TrainConfig):
+    """Torch threads for the learner while it trains: half the cores for SAC's two overlapped
+    halves on a CPU (each half's operations then take half; all of them for both halves would
+    make the threads wait on each other: ~1.6x slower updates on 2 cores); otherwise as they are."""
+    import torch
+
+    before = torch.get_num_threads()
+    if cfg.algorithm == "sac" and cfg.sac.overlap and torch.device(cfg.loop.device).type == "cpu":
+        torch.set_num_threads(max(1, len(os.sched_getaffinity(0)) // 2))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
