@@ -23,6 +23,7 @@ import torch
 from machine import cpu_steal, stolen_share
 
 from maniskill_tactile.config import EnvConfig
+from maniskill_tactile.train.sac import half_the_cores
 
 OBJECTS = ("box:0.04x0.04x0.05", "cylinder:0.022x0.09", "box:0.03x0.06x0.04")
 CONFIG = EnvConfig(objects=OBJECTS, tactile="V")
@@ -153,7 +154,7 @@ def main():
     print(f"our MPO, 1 update/step: {mpo:.1f} env steps/s ({mpo_updates:.1f} updates/s)")
     print(f"SB3 SAC, 1 update/step, one env: {sb3:.1f} env steps/s; ours / SB3 = {sac / sb3:.2f}  target >= 1.7")
     print(f"image mode (64 px conv encoder): {step_ms:.1f} ms per env step, {share:.0%} of it in the encoder")
-    print(f"torch threads: SB3 and MPO {args.threads}, our SAC's two halves {max(1, len(os.sched_getaffinity(0)) // 2)} "
+    print(f"torch threads: SB3 and MPO {args.threads}, our SAC's two halves {half_the_cores()} "
           f"each; CPU steal meanwhile: {stolen:.0%}")
     out = Path(__file__).parent / "results" / "train.json"
     out.parent.mkdir(exist_ok=True)

@@ -10,6 +10,8 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import dataclasses
+import math
+import typing
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Annotated
@@ -38,14 +40,34 @@ def deferred_checks():
         _checks_deferred.reset(token)
 
 
-def check_all(config) -> None:
-    """Run the checks of `config` and of every config nested in it."""
+INT_LIMIT = 2**31  # torch's and PhysX's 32-bit counts and seeds; no option needs more
+
+
+def check_all(config, prefix: str = "--", omit_prefixes: bool = False) -> None:
+    """Run the checks of `config` and of every config nested in it, after refusing any number no
+    option takes (not finite, or beyond 32 bits): an option's own range check can let one through
+    (`nan > 0` is False but so is `nan <= 0`; `inf >= 0`), and torch or PhysX would then fail deep
+    in a run. `prefix` and `omit_prefixes`: how the command line names the options (tyro's)."""
     if not dataclasses.is_dataclass(config):
         return
+    hints = typing.get_type_hints(type(config), include_extras=True)
     for f in dataclasses.fields(config):
-        check_all(getattr(config, f.name))
+        value, flag = getattr(config, f.name), prefix + f.name.replace("_", "-")
+        if dataclasses.is_dataclass(value):
+            omit = omit_prefixes or tyro.conf.OmitArgPrefixes in typing.get_args(hints[f.name])[1:]
+            check_all(value, prefix if omit else flag + ".", omit)
+        else:
+            _check_number(flag, value)
     if hasattr(config, "check"):
         config.check()
+
+
+def _check_number(flag: str, value) -> None:
+    for number in value if isinstance(value, (list, tuple)) else (value,):
+        if isinstance(number, float) and not math.isfinite(number):
+            raise ValueError(f"{flag}={value!r} is not allowed; it must be a finite number")
+        if isinstance(number, int) and not isinstance(number, bool) and abs(number) >= INT_LIMIT:
+            raise ValueError(f"{flag}={value!r} is not allowed; it must be within +-2**31")
 
 
 class Checked:

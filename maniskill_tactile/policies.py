@@ -2,6 +2,7 @@
 worker from its name and options, and is asked for one batched action per step; a trained policy
 plugs in here as one more entry."""
 
+import math
 from typing import Protocol
 
 import numpy as np
@@ -63,8 +64,9 @@ def _scripted(argument: str | None):
         noise = 0.0 if argument is None else float(argument)
     except ValueError:
         noise = -1.0
-    if not noise >= 0:
-        raise ValueError(f"policy 'scripted:{argument}' is not allowed; the noise after 'scripted:' must be metres >= 0")
+    if not (math.isfinite(noise) and noise >= 0):
+        raise ValueError(f"policy 'scripted:{argument}' is not allowed; "
+                         f"the noise after 'scripted:' must be finite metres >= 0")
     return lambda env: ScriptedPolicy(env, noise)
 
 

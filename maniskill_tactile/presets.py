@@ -16,7 +16,14 @@ def load_preset(path: Path, folder: Path | None = None) -> dict:
     candidates = [Path(path)] + ([folder / f"{path}.json"] if folder is not None else [])
     for candidate in candidates:
         if candidate.is_file():
-            return json.loads(candidate.read_text())
+            try:
+                options = json.loads(candidate.read_text())
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"--preset={str(path)!r} is not valid JSON: {exc}") from None
+            if not isinstance(options, dict):
+                raise ValueError(f"--preset={str(path)!r} holds a JSON {type(options).__name__}; "
+                                 f"it must be an object of options")
+            return options
     known = sorted(p.stem for p in folder.glob("*.json")) if folder is not None and folder.is_dir() else []
     raise ValueError(f"--preset={str(path)!r} is not a preset file" + (f"; presets: {', '.join(known)}" if known else ""))
 
@@ -29,7 +36,8 @@ def with_preset(config, folder: Path | None = None):
 
 
 def apply_preset(config, preset: dict, where: str = "preset"):
-    """`config` with the preset's values for the options still at their defaults."""
+    """`config` with the preset's values for the options still at their defaults; a value of
+    another type than its option's is refused, naming both."""
     fields = {f.name: f for f in dataclasses.fields(config)}
     hints = typing.get_type_hints(type(config))
     changes = {}
@@ -37,10 +45,14 @@ def apply_preset(config, preset: dict, where: str = "preset"):
         if key not in fields or key == "preset":
             raise ValueError(f"{where} has option {key!r}; allowed: {', '.join(n for n in fields if n != 'preset')}")
         current = getattr(config, key)
-        if dataclasses.is_dataclass(current) and isinstance(value, dict):
+        if dataclasses.is_dataclass(current):
+            if not isinstance(value, dict):
+                raise ValueError(f"{where}.{key}={value!r} is not allowed; it must be a JSON object of options")
             changes[key] = apply_preset(current, value, f"{where}.{key}")
-        elif current == _default(fields[key]):
-            changes[key] = _convert(value, hints[key])
+        else:
+            value = _convert(value, hints[key], f"{where}.{key}")  # checked even where the command line wins
+            if current == _default(fields[key]):
+                changes[key] = value
     return dataclasses.replace(config, **changes)
 
 
@@ -50,15 +62,31 @@ def _default(field: dataclasses.Field):
     return field.default_factory() if field.default_factory is not dataclasses.MISSING else dataclasses.MISSING
 
 
-def _convert(value, kind):
-    """A JSON value as the option's type: lists become tuples, strings paths, where it says so."""
-    if value is None:
-        return None
-    if typing.get_origin(kind) in (typing.Union, types.UnionType):  # X | None: the X
+def _convert(value, kind, name: str):
+    """A JSON value as the option's type `kind`: lists become tuples or lists, strings paths,
+    integers floats where it says so; any other value is refused."""
+    optional = typing.get_origin(kind) in (typing.Union, types.UnionType) and type(None) in typing.get_args(kind)
+    if optional:  # X | None: None or an X
         kind = next(k for k in typing.get_args(kind) if k is not type(None))
-    if typing.get_origin(kind) is tuple:
+    origin = typing.get_origin(kind)
+    if value is None and optional:
+        return None
+    if origin in (tuple, list) and isinstance(value, list):
         item = (typing.get_args(kind) or (object,))[0]
-        return tuple(_convert(v, item) for v in value)
-    if kind is Path:
+        return origin(_convert(v, item, name) for v in value)
+    if kind is Path and isinstance(value, str):
         return Path(value)
-    return value
+    if kind is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if kind is object or (kind in (int, str, bool) and type(value) is kind):
+        return value
+    if origin in (tuple, list):
+        allowed = f"a JSON list, each item {_type_name(typing.get_args(kind)[0])}"
+    else:
+        allowed = _type_name(kind)
+    raise ValueError(f"{name}={value!r} is not allowed; it must be {allowed}" + (" or null" if optional else ""))
+
+
+def _type_name(kind) -> str:
+    return {int: "an integer", float: "a number", str: "a string", bool: "true or false", Path: "a path (string)"}.get(
+        kind, getattr(kind, "__name__", str(kind)))

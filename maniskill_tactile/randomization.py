@@ -52,8 +52,8 @@ def procedural_texture(family: str, rng: np.random.RandomState) -> np.ndarray:
 def texture_images(folder: str | Path) -> list[Path]:
     """Image files under a texture folder (e.g. the DTD's images/<class>/*.jpg), sorted."""
     root = Path(folder).expanduser()
-    if not root.is_dir():
-        raise ValueError(f"texture folder {str(root)!r} does not exist; give a folder of .jpg/.png images")
+    if not str(folder).strip() or not root.is_dir():  # '' would be the working directory
+        raise ValueError(f"texture folder {str(folder)!r} does not exist; give a folder of .jpg/.png images")
     images = sorted(p for p in root.rglob("*") if p.suffix.lower() in IMAGE_SUFFIXES)
     if not images:
         raise ValueError(f"texture folder {str(root)!r} holds no .jpg/.png images")

@@ -1,6 +1,7 @@
 """`mstactile` as a user runs it: help, the rollout job's outputs, and bad input."""
 
 import json
+import re
 import os
 import subprocess
 import sys
@@ -8,6 +9,8 @@ from pathlib import Path
 
 import imageio.v2 as imageio
 import pytest
+
+from maniskill_tactile.cli.main import main
 
 MSTACTILE = str(Path(sys.executable).with_name("mstactile"))
 
@@ -43,6 +46,7 @@ def test_rollout_writes_videos_and_tactile_plot(tmp_path):
     (["--objects", "cone:1"], "unknown object id 'cone:1'"),
     (["--texture-folder", "/no/textures"], "texture folder '/no/textures' does not exist"),
     (["--episodes-per-object", "0"], "--episodes-per-object=0 is not allowed"),
+    (["--seed", "-1"], "--seed=-1 is not allowed"),
 ])
 def test_bad_input_is_one_line_exit_2(args, message, tmp_path):
     result = run("rollout", "--out", str(tmp_path / "out"), *args)
@@ -50,3 +54,69 @@ def test_bad_input_is_one_line_exit_2(args, message, tmp_path):
     assert message in result.stderr and "Traceback" not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()  # nothing is written for a job that cannot run
+
+
+def options_of(stage: str, capsys, monkeypatch) -> list[tuple[str, str]]:
+    """(flag, INT or FLOAT) of every single-number option `mstactile STAGE --help` lists."""
+    monkeypatch.setenv("COLUMNS", "250")  # one option a line
+    with pytest.raises(SystemExit):
+        main([*stage.split(), "--help"])
+    return sorted(set(re.findall(r"(--[a-z0-9.-]+) (?:\{None\}\|)?(INT|FLOAT)\b", capsys.readouterr().out)))
+
+
+def one_line_error(capsys) -> str:
+    err = capsys.readouterr().err
+    assert err.startswith("mstactile: error: ") and len(err.strip().splitlines()) == 1, err
+    return err
+
+
+STAGES_WITH_OUT = ["rollout", "collect", "pretrain", "train", "evaluate", "experiment4"]
+
+
+@pytest.mark.parametrize("stage", [*STAGES_WITH_OUT, "inspect"])
+def test_a_value_of_the_wrong_type_is_one_line_naming_the_option_its_value_and_type(stage, tmp_path, capsys,
+                                                                                   monkeypatch):
+    options = options_of(stage, capsys, monkeypatch)
+    assert options
+    required = [str(tmp_path)] if stage == "inspect" else []  # its DIR
+    for flag, kind in options:
+        assert main([stage, *required, "--out", str(tmp_path / "out"), flag, "x1"]) == 2
+        err = one_line_error(capsys)
+        assert f"Error parsing {flag}: " in err and "'x1'" in err and f"expected: {flag} " in err and kind in err
+
+
+@pytest.mark.parametrize("stage", STAGES_WITH_OUT)
+def test_a_number_no_option_takes_is_refused_by_name_and_nothing_is_written(stage, tmp_path, capsys, monkeypatch):
+    """nan and inf pass a range check such as `not x < 0`; 2**31 overflows torch's and PhysX's ints."""
+    out = tmp_path / "out"
+    for flag, kind in options_of(stage, capsys, monkeypatch):
+        for value in ["nan", "inf", "-inf"] if kind == "FLOAT" else [str(2**31), str(-2**31)]:
+            assert main([stage, "--out", str(out), flag, value]) == 2, (flag, value)
+            err = one_line_error(capsys)
+            assert f"{flag}=" in err, err
+            assert not out.exists()
+
+
+def test_other_parse_errors_are_one_line_too(capsys):
+    for args, message in [(["nosuch"], "Unrecognized options: nosuch; Available subcommands: rollout"),
+                          (["collect", "--episodes"], "Missing value for argument '--episodes'"),
+                          (["inspect"], "Missing from mstactile inspect: DIR"),
+                          (["objects", "nosuch"], "Available subcommands: list"),
+                          ([], "Expected one of {rollout")]:
+        assert main(args) == 2
+        assert message in one_line_error(capsys)
+
+
+@pytest.mark.parametrize("stage", ["train", "pretrain", "experiment4"])
+@pytest.mark.parametrize("device", ["bogus", "meta", "cuda:x"])
+def test_a_device_torch_cannot_run_here_is_refused(stage, device, tmp_path, capsys):
+    assert main([stage, "--out", str(tmp_path / "out"), "--device", device]) == 2
+    assert f"--device={device!r} is not allowed" in one_line_error(capsys)
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("stage", [s for s in STAGES_WITH_OUT if s != "pretrain"])  # pretrain reads its data first
+def test_an_output_folder_that_cannot_be_made_is_one_line(stage, tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    assert main([stage, "--out", str(tmp_path / "file" / "out")]) == 2
+    assert str(tmp_path / "file") in one_line_error(capsys)

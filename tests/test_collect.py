@@ -231,6 +231,8 @@ def test_png_images_round_trip_exactly(tmp_path):
     (["--objects", "train7"], "unknown split or object 'train7'"),
     (["--objects", "random:1234"], "unknown object id 'random:1234'"),
     (["--resume"], "holds no collection to resume"),
+    (["--seed", "-1"], "--seed=-1 is not allowed"),
+    (["--texture-folder", ""], "texture folder '' does not exist"),
 ])
 def test_bad_arguments_exit_2_with_one_line(args, message, tmp_path):
     result = mstactile("collect", "--out", str(tmp_path / "ds"), *args)

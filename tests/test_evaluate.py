@@ -158,6 +158,8 @@ def test_checkpoint_without_the_loader_module_is_one_line(tmp_path):
 @pytest.mark.parametrize("options, message", [
     (dict(policy="greedy"), "unknown policy 'greedy'"),
     (dict(policy="scripted:wide"), "policy 'scripted:wide' is not allowed"),
+    (dict(policy="scripted:inf"), "policy 'scripted:inf' is not allowed"),
+    (dict(policy="scripted:nan"), "policy 'scripted:nan' is not allowed"),
     (dict(policy="random:1"), "'random' takes no argument"),
     (dict(policy="checkpoint:{tmp}"), "policy.json' does not exist"),
     (dict(sets=("no_such_split",)), "unknown split or object 'no_such_split'"),

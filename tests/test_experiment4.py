@@ -165,6 +165,8 @@ def test_ray_dispatch_gives_the_same_report_files(killed_and_resumed):
     (dict(preset="no_such_preset"), "--preset='no_such_preset' is not allowed; presets: paper, small, tiny"),
     (dict(dispatch="slurm"), "--dispatch='slurm' is not allowed; allowed: ray, processes, inline"),
     (dict(workers=0), "--workers=0 is not allowed"),
+    (dict(ray_address="bogus"), "--ray-address='bogus' is not allowed"),
+    (dict(ray_address="10.0.0.1:6379", dispatch="inline"), "--ray-address='10.0.0.1:6379' is not allowed"),
 ])
 def test_bad_input_is_one_line(tmp_path, changes, message):
     with pytest.raises(ValueError) as error:

@@ -2,7 +2,6 @@
 the frozen encoder on the image path, and bad input."""
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +23,7 @@ from maniskill_tactile.train.loop import LoopConfig
 from maniskill_tactile.train.loop import train as train_loop
 from maniskill_tactile.train.observation import PolicyInput
 from maniskill_tactile.train.replay import ReplayBuffer
-from maniskill_tactile.train.sac import SACAgent, SACConfig
+from maniskill_tactile.train.sac import SACAgent, SACConfig, half_the_cores
 from maniskill_tactile.train.policy import load_trained_policy
 from maniskill_tactile.train.stage import TrainConfig, learner_threads, run_train
 
@@ -78,7 +77,7 @@ def test_the_learner_gives_overlapped_sac_halves_half_the_cores_and_then_restore
     cfg = TrainConfig(algorithm=algorithm, sac=SACConfig(overlap=overlap), loop=LoopConfig(device=device))
     with learner_threads(cfg):
         during = torch.get_num_threads()
-    assert during == (max(1, len(os.sched_getaffinity(0)) // 2) if halves else before)
+    assert during == (half_the_cores() if halves else before)
     assert torch.get_num_threads() == before
 
 

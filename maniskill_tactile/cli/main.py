@@ -5,6 +5,9 @@ A stage is one entry of `STAGES`: its name (a name of two words is a command of 
 runs it (returns an exit code, or None for 0).
 """
 
+import contextlib
+import io
+import re
 import sys
 from collections.abc import Callable
 from typing import Annotated, Union
@@ -50,14 +53,50 @@ def _subcommands(stages: dict[str, tuple[type, Callable]]):
 RUNS = {config: run for config, run in STAGES.values()}
 
 
-def main(argv: list[str] | None = None) -> int:
-    try:  # bad input, found while parsing or running: one line, exit 2, nothing written is touched
-        with deferred_checks():
+def _parse(argv: list[str] | None):
+    """tyro's parse; its error (a box of many lines: "Error parsing --episodes: invalid literal
+    for int() ... 'abc'", the option's type, where to find help) becomes a ValueError of one line."""
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured), deferred_checks():
             cfg = tyro.cli(_subcommands(STAGES), args=argv, prog="mstactile",
                            config=(tyro.conf.OmitSubcommandPrefixes,))
+    except SystemExit as exc:
+        if exc.code not in (0, None):
+            raise ValueError(_one_line(captured.getvalue())) from None
+        sys.stderr.write(captured.getvalue())
+        raise
+    sys.stderr.write(captured.getvalue())  # what a parse that succeeded printed (warnings)
+    return cfg
+
+
+def _one_line(box: str) -> str:
+    """tyro's error box in one line: its sections joined by '; ', without the option help that
+    is indented below an option's name, and without the pointer to --help. tyro draws the box
+    with UTF-8 lines where stdout takes them, else with a title row, a rule of '-' and rows
+    indented by two spaces."""
+    lines = re.sub(r"\x1b\[[0-9;]*m", "", box).splitlines()
+    if any(line.startswith("╭") for line in lines):
+        rows = [line[2:-2] if line.startswith("│") else "─" for line in lines]  # its edges end sections too
+    else:
+        rows = [line[2:] for line in lines[2:]]
+    sections, section = [], []
+    for row in [*rows, "─"]:
+        if row.strip() and set(row.strip()) <= {"─", "-"}:  # a rule between sections
+            if section and not section[0].startswith("For full helptext"):
+                sections.append(" ".join(section).replace("Argument helptext:", "expected:"))
+            section = []
+        elif row.strip() and not row.startswith("        "):
+            section.append(row.strip())
+    return "; ".join(sections) or "the command line could not be parsed (see mstactile --help)"
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:  # bad input, found while parsing or running: one line, exit 2, nothing written is touched
+        cfg = _parse(argv)
         check_all(cfg)
         code = RUNS[type(cfg)](cfg)
-    except ValueError as exc:
+    except (ValueError, OSError) as exc:  # OSError: a path that cannot be read or written ("[Errno 13] ... 'PATH'")
         print(f"mstactile: error: {exc}", file=sys.stderr)
         return 2
     return code or 0

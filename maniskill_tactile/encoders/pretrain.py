@@ -16,6 +16,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from maniskill_tactile.devices import resolve_device
 from maniskill_tactile.encoders import checkpoint as ckpt
 from maniskill_tactile.encoders.augment import Augmentation
 from maniskill_tactile.encoders.data import Frames, load_frames
@@ -108,18 +109,6 @@ def validate(cfg: PretrainConfig):
         raise ValueError(f"--resnet-weights={str(cfg.resnet_weights)!r} needs --architecture resnet18 and an existing file")
     if cfg.resume and cfg.overwrite:
         raise ValueError("--resume and --overwrite exclude each other")
-
-
-def resolve_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        device = torch.device(name)
-    except RuntimeError:
-        raise ValueError(f"--device={name!r} is not allowed; use cpu, cuda, cuda:N or auto") from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"--device={name!r}: no CUDA device is available here")
-    return device
 
 
 def prepare_out(cfg: PretrainConfig):

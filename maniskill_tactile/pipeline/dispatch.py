@@ -9,6 +9,7 @@ finishes; a run that fails is reported with its error and the others go on.
 from __future__ import annotations
 
 import multiprocessing as mp
+import re
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -16,9 +17,10 @@ from maniskill_tactile.pipeline.plan import TrainRun
 from maniskill_tactile.pipeline.steps import train_and_evaluate
 
 DISPATCH_MODES = ("ray", "processes", "inline")
+RAY_ADDRESS = re.compile(r"auto|local|(ray://)?[\w.\-\[\]:]+:\d+")  # what ray.init(address=...) takes
 
 
-def check_dispatch(mode: str, workers: int) -> None:
+def check_dispatch(mode: str, workers: int, ray_address: str | None = None) -> None:
     if mode not in DISPATCH_MODES:
         raise ValueError(f"--dispatch={mode!r} is not allowed; allowed: {', '.join(DISPATCH_MODES)}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
@@ -29,6 +31,9 @@ def check_dispatch(mode: str, workers: int) -> None:
         except ImportError:
             raise ValueError("--dispatch ray needs the package ray (in requirements.lock); "
                              "install it or use --dispatch processes") from None
+    if ray_address is not None and (mode != "ray" or not RAY_ADDRESS.fullmatch(ray_address)):
+        raise ValueError(f"--ray-address={ray_address!r} is not allowed; it takes auto, local, HOST:PORT or "
+                         f"ray://HOST:PORT, with --dispatch ray")
 
 
 def dispatch(runs: list[TrainRun], mode: str, workers: int, cpus_per_run: int,

@@ -46,7 +46,7 @@ class Experiment4Config:
 
 
 def run_experiment4(cfg: Experiment4Config) -> int:
-    check_dispatch(cfg.dispatch, cfg.workers)
+    check_dispatch(cfg.dispatch, cfg.workers, cfg.ray_address)
     path = find_preset(cfg.preset)
     out = (cfg.out or Path("runs/experiment4") / path.stem).resolve()
     plan = build_plan(load_preset(path), out, cfg.device, progress=cfg.dispatch == "inline")

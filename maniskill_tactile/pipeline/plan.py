@@ -21,7 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from maniskill_tactile.data.collect import CollectConfig
-from maniskill_tactile.encoders.pretrain import PretrainConfig, resolve_device
+from maniskill_tactile.devices import resolve_device
+from maniskill_tactile.encoders.pretrain import PretrainConfig
 from maniskill_tactile.evaluation import EvaluateConfig
 from maniskill_tactile.objects.splits import expand_objects
 from maniskill_tactile.presets import apply_preset

@@ -27,6 +27,7 @@ from gymnasium.vector import AutoresetMode
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
+from maniskill_tactile.devices import resolve_device
 from maniskill_tactile.train.agent import Agent
 from maniskill_tactile.train.replay import DemoMixSampler, ReplayBuffer
 
@@ -46,7 +47,7 @@ class LoopConfig:
     seed: int = 0
     """seed of torch, numpy, python's random and the envs"""
     device: str = "cpu"
-    """where batches go (the agent's device)"""
+    """where batches go (the agent's device): cpu, cuda, cuda:N or auto"""
     checkpoint_every: int = 50_000
     """env steps between checkpoints (one is also written at the end)"""
     log_every: int = 1_000
@@ -55,6 +56,20 @@ class LoopConfig:
     """continue the run in run_dir from its checkpoint"""
     progress: bool = True
     """show a progress bar"""
+
+    def check(self) -> None:
+        def refuse(name, allowed):
+            raise ValueError(f"--{name.replace('_', '-')}={getattr(self, name)!r} is not allowed; it must be {allowed}")
+
+        for name in ("total_steps", "batch_size", "checkpoint_every", "log_every"):
+            if getattr(self, name) < 1:
+                refuse(name, ">= 1")
+        for name in ("updates_per_step", "learning_starts", "seed"):
+            if not getattr(self, name) >= 0:
+                refuse(name, ">= 0")
+        if not 0 <= self.demo_share <= 1:
+            refuse("demo_share", "in [0, 1]")
+        resolve_device(self.device)
 
 
 def seed_everything(seed: int) -> None:
@@ -73,7 +88,9 @@ def train(env: gym.vector.VectorEnv, agent: Agent, replay: ReplayBuffer, cfg: Lo
     only: a resume loads them): a demo buffer kept apart when `cfg.demo_share` > 0, else the
     online `replay`. `on_checkpoint(env_steps, run_dir)` runs after each checkpoint is written.
     """
-    check_spaces(env, replay, cfg)
+    cfg.check()
+    check_spaces(env, replay)
+    device = resolve_device(cfg.device)  # "auto" named
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     num_envs = env.num_envs
@@ -110,7 +127,7 @@ def train(env: gym.vector.VectorEnv, agent: Agent, replay: ReplayBuffer, cfg: Lo
         if counters["env_steps"] < cfg.learning_starts:
             action = rng.uniform(-1, 1, (num_envs, len(low))).astype(np.float32)
         else:
-            action = agent.act(torch.from_numpy(obs).to(cfg.device)).cpu().numpy()
+            action = agent.act(torch.from_numpy(obs).to(device)).cpu().numpy()
         env_action = low + (action + 1) * 0.5 * (high - low)
 
         step_async = getattr(env, "step_async", None)
@@ -119,7 +136,7 @@ def train(env: gym.vector.VectorEnv, agent: Agent, replay: ReplayBuffer, cfg: Lo
         if counters["env_steps"] >= cfg.learning_starts and len(sampler):
             counters["update_credit"] += cfg.updates_per_step * num_envs
             while counters["update_credit"] >= 1:
-                losses = agent.update(sampler.sample(cfg.batch_size, rng, cfg.device))
+                losses = agent.update(sampler.sample(cfg.batch_size, rng, device))
                 counters["updates"] += 1
                 counters["update_credit"] -= 1
         next_obs, reward, terminated, truncated, info = env.step_wait() if step_async is not None else env.step(env_action)
@@ -169,7 +186,7 @@ def train(env: gym.vector.VectorEnv, agent: Agent, replay: ReplayBuffer, cfg: Lo
     return dict(counters)
 
 
-def check_spaces(env: gym.vector.VectorEnv, replay: ReplayBuffer, cfg: LoopConfig) -> None:
+def check_spaces(env: gym.vector.VectorEnv, replay: ReplayBuffer) -> None:
     obs_space, action_space = env.single_observation_space, env.single_action_space
     if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
         raise ValueError(f"observation space {obs_space} is not allowed; the loop needs a flat Box")
@@ -182,12 +199,6 @@ def check_spaces(env: gym.vector.VectorEnv, replay: ReplayBuffer, cfg: LoopConfi
     if (replay.obs_dim, replay.action_dim, replay.num_envs) != expected:
         raise ValueError(f"replay buffer (obs_dim, action_dim, num_envs) = "
                          f"{(replay.obs_dim, replay.action_dim, replay.num_envs)} does not match the env's {expected}")
-    for name in ("total_steps", "batch_size", "checkpoint_every", "log_every"):
-        if getattr(cfg, name) < 1:
-            raise ValueError(f"{name}={getattr(cfg, name)!r} is not allowed; it must be >= 1")
-    if cfg.updates_per_step < 0 or cfg.learning_starts < 0:
-        raise ValueError(f"updates_per_step={cfg.updates_per_step!r}, learning_starts={cfg.learning_starts!r} "
-                         f"are not allowed; both must be >= 0")
 
 
 def next_multiple(steps: int, every: int) -> int:

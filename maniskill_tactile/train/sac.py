@@ -20,6 +20,7 @@ learned the value of a grasp from the demos alone (bench/results/2026-12-16-lear
 
 import copy
 import math
+import os
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable
@@ -32,6 +33,17 @@ from maniskill_tactile.train.agent import Batch, check_options
 from maniskill_tactile.train.networks import CriticEnsemble, adam, mlp
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # SB3's bounds
+
+
+def overlaps_halves(cfg: "SACConfig", device: str | torch.device) -> bool:
+    """Whether the critic's and the actor's halves of an update run at once: on a CPU only (a GPU
+    runs one kernel stream; it gains nothing from a second host thread)."""
+    return cfg.overlap and torch.device(device).type == "cpu"
+
+
+def half_the_cores() -> int:
+    """Torch threads for each of two overlapped halves: together they fill the cores."""
+    return max(1, len(os.sched_getaffinity(0)) // 2)
 
 
 @dataclass
@@ -114,7 +126,7 @@ class SACAgent:
         self.critic_optimizer = adam(self.critic.parameters(), lr=cfg.critic_lr)
         self.alpha_optimizer = adam([self.log_alpha], lr=cfg.alpha_lr)
         self.action_dim, self.num_updates = action_dim, 0
-        self._helper = ThreadPoolExecutor(1, "sac-critic") if cfg.overlap and self.device.type == "cpu" else None
+        self._helper = ThreadPoolExecutor(1, "sac-critic") if overlaps_halves(cfg, self.device) else None
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:

@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
-import os
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,13 +20,14 @@ from typing import Annotated
 import tyro
 
 from maniskill_tactile.config import EnvConfig, EnvOptions, check_all
+from maniskill_tactile.devices import resolve_device
 from maniskill_tactile.presets import with_preset
 from maniskill_tactile.records import first_difference
 from maniskill_tactile.train.envs import check_sim_backend
 from maniskill_tactile.train.loop import LoopConfig
 from maniskill_tactile.train.mpo import MPOConfig
 from maniskill_tactile.train.policy import ALGORITHMS
-from maniskill_tactile.train.sac import SACConfig
+from maniskill_tactile.train.sac import SACConfig, half_the_cores, overlaps_halves
 
 PRESETS = Path("train/presets")  # relative to the repository root, where users run stages
 RUN_FILE = "run.json"
@@ -92,6 +92,7 @@ def resolve(cfg: TrainConfig) -> TrainConfig:
     """The config with its preset applied, checked."""
     cfg = with_preset(cfg, PRESETS)
     check_all(cfg)  # the preset's values too
+    cfg.loop.device = str(resolve_device(cfg.loop.device))  # "auto" named for the agent and the record
     if cfg.algorithm not in ALGORITHMS:
         raise ValueError(f"--algorithm={cfg.algorithm!r} is not allowed; allowed: {', '.join(ALGORITHMS)}")
     for name in ("num_envs", "replay_capacity"):
@@ -182,8 +183,8 @@ def learner_threads(cfg: TrainConfig):
     import torch
 
     before = torch.get_num_threads()
-    if cfg.algorithm == "sac" and cfg.sac.overlap and torch.device(cfg.loop.device).type == "cpu":
-        torch.set_num_threads(max(1, len(os.sched_getaffinity(0)) // 2))
+    if cfg.algorithm == "sac" and overlaps_halves(cfg.sac, cfg.loop.device):
+        torch.set_num_threads(half_the_cores())
     try:
         yield
     finally:
