@@ -47,6 +47,8 @@ def test_rollout_writes_videos_and_tactile_plot(tmp_path):
     (["--texture-folder", "/no/textures"], "texture folder '/no/textures' does not exist"),
     (["--episodes-per-object", "0"], "--episodes-per-object=0 is not allowed"),
     (["--seed", "-1"], "--seed=-1 is not allowed"),
+    (["--seed", "x1"], "Error parsing --seed: invalid literal for int() with base 10: 'x1'; expected: --seed INT"),
+    (["--no-such-option"], "Unrecognized options: --no-such-option"),
 ])
 def test_bad_input_is_one_line_exit_2(args, message, tmp_path):
     result = run("rollout", "--out", str(tmp_path / "out"), *args)
