@@ -31,13 +31,23 @@ def bc(weight: int, demo_episodes: int = 600) -> list[str]:
     return ["--sac.bc-weight", str(weight), "--sac.no-bc-q-filter", "--demo-episodes", str(demo_episodes)]
 
 
+# The actor first fit to the demos alone: 6000 BC steps at lr 1e-3, what the offline refit of
+# 2026-12-16 took (8/12 grasps from the state-mode demos).
+PRETRAIN = ["--sac.bc-pretrain-steps", "6000"]
 RUNS = {"sac_demos": AGENT, "sac_no_demos": [*AGENT, "--demo-episodes", "0"],
-        "sac_demos_bc": [*AGENT, *bc(10)], "sac_demos_bc100": [*AGENT, *bc(100)]}
+        "sac_demos_bc": [*AGENT, *bc(10)], "sac_demos_bc100": [*AGENT, *bc(100)],
+        # the actor first fit to the demos alone, then the run above
+        "sac_demos_bc100_pretrain": [*AGENT, *bc(100), *PRETRAIN],
+        # that fit alone: no update follows (the run's steps are random actions), what SAC adds to it
+        "bc_pretrain_only": [*AGENT, *bc(100), *PRETRAIN, "--learning-starts", str(10**9)]}
 # Image mode (with --encoder): the same agent and BC term from the frozen encoder's embedding,
 # alone or with the noisy object pose beside it; 200 demo episodes, as an image-mode step costs
 # ~3x a state-mode one here.
 IMAGE_RUNS = {"image_sac_demos_bc100": [*AGENT, *bc(100, demo_episodes=200)],
-              "image_pose_sac_demos_bc100": [*AGENT, *bc(100, demo_episodes=200), "--object-pose-input"]}
+              "image_pose_sac_demos_bc100": [*AGENT, *bc(100, demo_episodes=200), "--object-pose-input"],
+              "image_sac_demos_bc100_pretrain": [*AGENT, *bc(100, demo_episodes=200), *PRETRAIN],
+              "image_pose_sac_demos_bc100_pretrain": [*AGENT, *bc(100, demo_episodes=200), "--object-pose-input",
+                                                      *PRETRAIN]}
 BASELINE = "scripted:0.043"  # the pretraining data's policy (encoders/README.md)
 
 
@@ -75,6 +85,7 @@ def main():
     parser.add_argument("--runs", nargs="+", default=[*RUNS, *IMAGE_RUNS], choices=[*RUNS, *IMAGE_RUNS])
     parser.add_argument("--encoder", type=Path, help="a pretrained encoder (`mstactile pretrain`): runs the image runs")
     parser.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes per object")
+    parser.add_argument("--seed", type=int, default=0, help="training seed (runs of seed N > 0 go to <run>_seedN)")
     args = parser.parse_args()
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     preset = json.loads(Path("train/presets/state3.json").read_text())
@@ -84,18 +95,18 @@ def main():
     if args.encoder:
         runs |= {name: [*IMAGE_RUNS[name], "--encoder", str(args.encoder)] for name in args.runs if name in IMAGE_RUNS}
     for name, options in runs.items():
-        run = RESULTS / name
+        run = RESULTS / (name if args.seed == 0 else f"{name}_seed{args.seed}")
         if trained_steps(run) < args.steps:  # a run trained further before is kept as it is
             resume = ["--resume"] if (run / "checkpoint.pt").is_file() else ["--overwrite"]
             assert mstactile(["train", "--preset", "state3", "--out", str(run), "--total-steps", str(args.steps),
-                              "--checkpoint-every", "2000", "--no-progress",
+                              "--checkpoint-every", "2000", "--no-progress", "--seed", str(args.seed),
                               *resume, *options]) == 0
         evaluation = run / "evaluation"
         if not (evaluation / "results.json").is_file():
             assert mstactile(["evaluate", "--policy", f"checkpoint:{run / 'policy'}", "--sets", "seen",
                               "--episodes-per-object", str(args.eval_episodes), "--videos", "2",
                               "--out", str(evaluation), "--overwrite"]) == 0
-        summary["runs"][name] = dict(env_steps=trained_steps(run), curve=success_curve(run, 5000),
+        summary["runs"][run.name] = dict(env_steps=trained_steps(run), curve=success_curve(run, 5000),
                                      evaluation=evaluated_success(evaluation))
     baseline = RESULTS / "baseline"
     if not (baseline / "results.json").is_file():

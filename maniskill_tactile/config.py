@@ -43,6 +43,12 @@ def deferred_checks():
 INT_LIMIT = 2**31  # torch's and PhysX's 32-bit counts and seeds; no option needs more
 
 
+def check_seed(seed: int) -> None:
+    """gymnasium takes seeds >= 0 (the 32-bit bound is every option's: check_all)."""
+    if seed < 0:
+        raise ValueError(f"--seed={seed} is not allowed; it must be >= 0")
+
+
 def check_all(config, prefix: str = "--", omit_prefixes: bool = False) -> None:
     """Run the checks of `config` and of every config nested in it, after refusing any number no
     option takes (not finite, or beyond 32 bits): an option's own range check can let one through

@@ -19,12 +19,6 @@ from maniskill_tactile.policies import Policy
 REWARD_TERMS = ("touch", "approach", "force", "penalty", "grasp_reward")
 
 
-def check_base_seed(seed: int) -> None:
-    """gymnasium takes seeds >= 0 (the 32-bit bound is every option's: config.check_all)."""
-    if seed < 0:
-        raise ValueError(f"--seed={seed} is not allowed; it must be >= 0")
-
-
 def episode_plan(base_seed: int, index: int, num_objects: int) -> tuple[int, int]:
     """Episode `index` of a run uses seed `base_seed + index` and object `index % num_objects`,
     so a run's episodes are the same whatever its number of workers or interruptions."""

@@ -12,8 +12,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from maniskill_tactile.config import EnvConfig, EnvOptions  # noqa: E402
-from maniskill_tactile.episodes import check_base_seed, run_episode  # noqa: E402
+from maniskill_tactile.config import EnvConfig, EnvOptions, check_seed  # noqa: E402
+from maniskill_tactile.episodes import run_episode  # noqa: E402
 from maniskill_tactile.policies import ScriptedPolicy  # noqa: E402
 from maniskill_tactile.robot.taxels import TAXEL_REGIONS  # noqa: E402
 
@@ -74,7 +74,7 @@ def run_rollout(cfg: RolloutConfig) -> int:
 
     if cfg.episodes_per_object < 1:
         raise ValueError(f"--episodes-per-object={cfg.episodes_per_object} is not allowed; it must be >= 1")
-    check_base_seed(cfg.seed)
+    check_seed(cfg.seed)
     env = gym.make("TactileGrasp-v1", config=cfg.env, obs_mode="rgb", render_mode="rgb_array")
     policy, objects, results = ScriptedPolicy(env.unwrapped), cfg.env.object_ids, []
     cfg.out.mkdir(parents=True, exist_ok=True)

@@ -143,6 +143,26 @@ def test_bc_pulls_the_deterministic_action_to_the_demos():
     assert errors[10.0] < 0.5 * errors[0.0], errors
 
 
+def test_bc_pretraining_fits_the_demo_actions_and_moves_only_the_actor():
+    batch = demo_batch()
+    batch = batch._replace(action=0.8 * torch.tanh(batch.obs[:, :2]), demo=torch.ones(len(batch.obs), dtype=torch.bool))
+    torch.manual_seed(0)
+    agent = SACAgent(4, 2, SACConfig(hidden=[32, 32], bc_pretrain_steps=300))
+    critic_before = [p.clone() for p in (*agent.critic.parameters(), *agent.target_critic.parameters())]
+    actor_before = [p.clone() for p in agent.actor.parameters()]
+    before = ((agent.act(batch.obs, deterministic=True) - batch.action) ** 2).sum(-1).mean().item()
+    logs = agent.pretrain(lambda: batch)
+    after = ((agent.act(batch.obs, deterministic=True) - batch.action) ** 2).sum(-1).mean().item()
+    assert logs["bc_pretrain_loss"] == pytest.approx(after, rel=0.2) and after < 0.1 * before, (before, after)
+    assert all(torch.equal(a, b) for a, b in zip(critic_before, (*agent.critic.parameters(),
+                                                                   *agent.target_critic.parameters())))
+    assert all(not torch.equal(a, b) for a, b in zip(actor_before, agent.actor.parameters()))
+    for optimizer in (agent.actor_optimizer, agent.critic_optimizer, agent.alpha_optimizer):
+        assert optimizer.state_dict()["state"] == {}  # the online optimizers have taken no step
+    agent.cfg.bc_pretrain_steps = 0
+    assert agent.pretrain(lambda: batch) == {}
+
+
 def test_sb3_subclass_keeps_separate_learning_rates():
     model = SB3SAC("MlpPolicy", "Pendulum-v1", learning_rate=3e-4, actor_learning_rate=1e-4, critic_learning_rate=1e-3,
                    learning_starts=20, batch_size=16, policy_kwargs=dict(net_arch=[16]), seed=0, device="cpu")

@@ -52,15 +52,17 @@ def logged(run: Path, tag: str) -> list[float]:
     return [e.value for e in events.Scalars(tag)] if tag in events.Tags()["scalars"] else []
 
 
-@pytest.mark.parametrize("algorithm,options", [("sac", []), ("mpo", []), ("sac", ["--sac.bc-weight", "1"])],
+@pytest.mark.parametrize("algorithm,options", [("sac", []), ("mpo", []),
+                                               ("sac", ["--sac.bc-weight", "1", "--sac.bc-pretrain-steps", "5"])],
                          ids=["sac", "mpo", "sac_bc"])
 def test_smoke_run_writes_a_policy_that_loads_and_acts(algorithm, options, tmp_path):
     assert train(tmp_path / "run", "--algorithm", algorithm, *options) == 0
     state = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
     assert state["counters"]["env_steps"] == 120 and state["counters"]["updates"] > 0
     assert logged(tmp_path / "run", "speed/env_steps_per_s")  # TensorBoard events
-    if options:  # the demo rows reached the behaviour-cloning loss
+    if options:  # the demo rows reached the behaviour-cloning loss, first alone
         assert max(logged(tmp_path / "run", "agent/bc_share")) > 0
+        assert len(logged(tmp_path / "run", "agent/bc_pretrain_loss")) == 1
     env = make_cpu_env(objects=OBJECTS, episode_steps=20, obs_mode="rgb")
     policy = load_trained_policy(tmp_path / "run" / "policy", env.unwrapped)
     record = run_episode(env, policy, seed=0, object_index=0)
@@ -147,6 +149,10 @@ def test_image_mode_with_the_object_pose_keeps_it_beside_the_embeddings(tiny_enc
     (["--sim-backend", "physx_gpu"], "--sim-backend='physx_gpu' is not allowed; allowed: physx_cpu, physx_cuda"),
     (["--sac.bc-weight", "-1"], "--sac.bc-weight=-1.0 is not allowed; it must be >= 0"),
     (["--mpo.n-step", "0"], "--mpo.n-step=0 is not allowed; it must be >= 1"),
+    (["--sac.bc-pretrain-steps", "-1"], "--sac.bc-pretrain-steps=-1 is not allowed; it must be >= 0"),
+    (["--sac.bc-pretrain-lr", "0"], "--sac.bc-pretrain-lr=0.0 is not allowed; it must be > 0"),
+    (["--sac.bc-pretrain-steps", "9", "--demo-episodes", "0"], "--sac.bc-pretrain-steps=9 needs demos kept apart"),
+    (["--sac.bc-pretrain-steps", "9", "--demo-share", "0"], "--sac.bc-pretrain-steps=9 needs demos kept apart"),
     *([(["--sim-backend", "physx_cuda"], "--sim-backend=physx_cuda needs a CUDA GPU")]
       if not torch.cuda.is_available() else []),
 ])

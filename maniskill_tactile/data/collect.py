@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from maniskill_tactile.config import EnvConfig, EnvOptions, check_policy_input
+from maniskill_tactile.config import EnvConfig, EnvOptions, check_policy_input, check_seed
 from maniskill_tactile.presets import with_preset
 from maniskill_tactile.processes import next_result
 from maniskill_tactile.policies import load_policy, policy_env_config, policy_loader
@@ -36,7 +36,7 @@ from maniskill_tactile.data.schema import (OBJECT_POSE_KEY, SCHEMA_VERSION, TACT
                                            features, tactile_key)
 from maniskill_tactile.data.shards import (CONFIG_FILE, EPISODES_FILE, VIDEO_CRF, Episode, ShardWriter, finished_shards,
                                            journal_path, journaled, load_from_journal, merge_shards, save_to_journal)
-from maniskill_tactile.episodes import check_base_seed, episode_plan, run_episode
+from maniskill_tactile.episodes import episode_plan, run_episode
 from maniskill_tactile.tactile import TactileSpec, TouchState
 from maniskill_tactile.records import first_difference
 
@@ -98,7 +98,7 @@ def validate(cfg: CollectConfig):
     for name, value in dict(episodes=cfg.episodes, workers=cfg.workers, shard_episodes=cfg.shard_episodes).items():
         if value < 1:
             raise ValueError(f"--{name.replace('_', '-')}={value} is not allowed; it must be >= 1")
-    check_base_seed(cfg.seed)
+    check_seed(cfg.seed)
     policy_loader(cfg.policy)  # a bad spec is named here
     if (trained := policy_env_config(cfg.policy)) is not None:
         check_policy_input(trained.to_dict(), cfg.env, f"the policy {cfg.policy!r}")

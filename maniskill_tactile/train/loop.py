@@ -27,6 +27,7 @@ from gymnasium.vector import AutoresetMode
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
+from maniskill_tactile.config import check_seed
 from maniskill_tactile.devices import resolve_device
 from maniskill_tactile.train.agent import Agent
 from maniskill_tactile.train.replay import DemoMixSampler, ReplayBuffer
@@ -64,9 +65,10 @@ class LoopConfig:
         for name in ("total_steps", "batch_size", "checkpoint_every", "log_every"):
             if getattr(self, name) < 1:
                 refuse(name, ">= 1")
-        for name in ("updates_per_step", "learning_starts", "seed"):
+        for name in ("updates_per_step", "learning_starts"):
             if not getattr(self, name) >= 0:
                 refuse(name, ">= 0")
+        check_seed(self.seed)
         if not 0 <= self.demo_share <= 1:
             refuse("demo_share", "in [0, 1]")
         resolve_device(self.device)
@@ -111,6 +113,11 @@ def train(env: gym.vector.VectorEnv, agent: Agent, replay: ReplayBuffer, cfg: Lo
             fill_demo(demo_buffer)
             demo_buffer.end_episodes()  # a demo cut short is stored as truncated, never joined to online steps
     writer = SummaryWriter(run_dir / "tb", purge_step=counters["env_steps"] if cfg.resume else None)
+    pretrain = getattr(agent, "pretrain", None)  # an agent's learning from the demos alone (SAC's BC steps)
+    if not cfg.resume and demo is not None and pretrain is not None:
+        # The online buffer is still empty, so every row the sampler draws is a demo's.
+        for name, value in pretrain(lambda: sampler.sample(cfg.batch_size, rng, device)).items():
+            writer.add_scalar(f"agent/{name}", value, 0)
 
     obs, _ = env.reset(seed=cfg.seed + counters["env_steps"])
     obs = obs.astype(np.float32)

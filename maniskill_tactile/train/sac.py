@@ -74,16 +74,27 @@ class SACConfig:
     """weight of the behaviour-cloning loss on the demo rows of a batch (0: plain SAC)"""
     bc_q_filter: bool = True
     """clone only the demo rows whose action the critic values above the actor's (Nair et al.'s Q-filter)"""
+    bc_pretrain_steps: int = 0
+    """Adam steps of the actor on the behaviour-cloning loss alone, on batches of demo rows, before
+    the first online update (DAPG's and Nair et al.'s BC initialization; 0: none)"""
+    bc_pretrain_lr: float = 1e-3
+    """learning rate of those steps (their own Adam, dropped after them)"""
     overlap: bool = True
     """on a CPU, compute the critic's and the actor's gradients on two threads at once (the same
     numbers as one after the other; give torch half the cores, as `mstactile train` does)"""
 
     def check(self) -> None:
-        check_options(self, "sac", positive=("actor_lr", "critic_lr", "alpha_lr", "init_alpha"),
-                      non_negative=("bc_weight",), at_least_one=("num_critics", "n_step"), fraction=("tau", "gamma"))
+        check_options(self, "sac", positive=("actor_lr", "critic_lr", "alpha_lr", "init_alpha", "bc_pretrain_lr"),
+                      non_negative=("bc_weight", "bc_pretrain_steps"), at_least_one=("num_critics", "n_step"),
+                      fraction=("tau", "gamma"))
         if self.target_entropy is not None and not math.isfinite(self.target_entropy):
             raise ValueError(f"--sac.target-entropy={self.target_entropy!r} is not allowed; "
                              f"it must be a finite number or None")
+
+
+def squared_error(mean_action: torch.Tensor, demo_action: torch.Tensor) -> torch.Tensor:
+    """(B, A), (B, A) -> (B,): the behaviour-cloning error of each row, summed over action dims."""
+    return ((mean_action - demo_action) ** 2).sum(-1)
 
 
 class SquashedGaussianActor(nn.Module):
@@ -158,6 +169,19 @@ class SACAgent:
         logs = torch.stack([critic_loss, actor_loss, alpha, q.mean(), -log_prob.mean(), bc_loss, bc_share]).detach().tolist()
         return dict(zip(("critic_loss", "actor_loss", "alpha", "q", "entropy", "bc_loss", "bc_share"), logs))
 
+    def pretrain(self, demo_batches: Callable[[], Batch]) -> dict[str, float]:
+        """`cfg.bc_pretrain_steps` actor steps on the BC loss of `demo_batches()` (every row a demo's),
+        the Q-filter off: no critic has learned yet. -> the last step's loss (nothing when no steps)."""
+        optimizer = adam(self.actor.parameters(), lr=self.cfg.bc_pretrain_lr)
+        bc_loss = None
+        for _ in range(self.cfg.bc_pretrain_steps):
+            batch = demo_batches()
+            bc_loss = squared_error(self.actor.sample(batch.obs, deterministic=True)[2], batch.action).mean()
+            optimizer.zero_grad()
+            bc_loss.backward()
+            optimizer.step()
+        return {} if bc_loss is None else {"bc_pretrain_loss": bc_loss.item()}
+
     def _critic_gradients(self, batch: Batch, alpha: torch.Tensor,
                           next_noise: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The critics' TD loss and its gradients (into the critics' .grad); -> (loss, Q (E, B))."""
@@ -197,7 +221,7 @@ class SACAgent:
             zero = torch.zeros((), device=self.device)
             return zero, zero
         counted = batch.demo & (q_demo() > q_pi) if self.cfg.bc_q_filter else batch.demo
-        error = ((mean_action - batch.action) ** 2).sum(-1)
+        error = squared_error(mean_action, batch.action)
         rows = batch.demo.sum()
         return (error * counted).sum() / rows, counted.sum() / rows
 

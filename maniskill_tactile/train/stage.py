@@ -102,6 +102,9 @@ def resolve(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"--demo-episodes={cfg.demo_episodes}, --demo-noise={cfg.demo_noise}, "
                          f"--reward-scale={cfg.reward_scale}: they must be >= 0, >= 0 and > 0")
     check_sim_backend(cfg.sim_backend)
+    if cfg.algorithm == "sac" and cfg.sac.bc_pretrain_steps and not (cfg.demo_episodes and cfg.loop.demo_share):
+        raise ValueError(f"--sac.bc-pretrain-steps={cfg.sac.bc_pretrain_steps} needs demos kept apart: "
+                         f"--demo-episodes={cfg.demo_episodes} and --demo-share={cfg.loop.demo_share} must be > 0")
     if cfg.object_pose_input and cfg.encoder is None:
         raise ValueError("--object-pose-input is for image mode (with --encoder); state mode always has the pose")
     if cfg.loop.resume and cfg.overwrite:
