@@ -103,6 +103,7 @@ def train(env: gym.vector.VectorEnv, agent: Agent, replay: ReplayBuffer, cfg: Lo
 
     counters = dict(env_steps=0, updates=0, episodes=0, update_credit=0.0)
     rng = np.random.default_rng(cfg.seed)  # random actions and batch indices
+    pretrain_logs: dict[str, float] = {}
     if cfg.resume:
         counters, rng = load_checkpoint(run_dir, agent, replay, demo)
         replay.end_episodes()  # the episodes in progress at the checkpoint cannot continue
@@ -112,12 +113,13 @@ def train(env: gym.vector.VectorEnv, agent: Agent, replay: ReplayBuffer, cfg: Lo
             demo_buffer = demo if demo is not None else replay
             fill_demo(demo_buffer)
             demo_buffer.end_episodes()  # a demo cut short is stored as truncated, never joined to online steps
+        pretrain = getattr(agent, "pretrain", None)  # an agent's learning from the demos alone (SAC's BC steps)
+        if demo is not None and pretrain is not None:
+            # The online buffer is still empty, so every row the sampler draws is a demo's.
+            pretrain_logs = pretrain(lambda: sampler.sample(cfg.batch_size, rng, device))
     writer = SummaryWriter(run_dir / "tb", purge_step=counters["env_steps"] if cfg.resume else None)
-    pretrain = getattr(agent, "pretrain", None)  # an agent's learning from the demos alone (SAC's BC steps)
-    if not cfg.resume and demo is not None and pretrain is not None:
-        # The online buffer is still empty, so every row the sampler draws is a demo's.
-        for name, value in pretrain(lambda: sampler.sample(cfg.batch_size, rng, device)).items():
-            writer.add_scalar(f"agent/{name}", value, 0)
+    for name, value in pretrain_logs.items():
+        writer.add_scalar(f"agent/{name}", value, 0)
 
     obs, _ = env.reset(seed=cfg.seed + counters["env_steps"])
     obs = obs.astype(np.float32)

@@ -109,6 +109,10 @@ class SquashedGaussianActor(nn.Module):
         action, log_prob, _ = self.sample(obs, deterministic)
         return action, log_prob
 
+    def mean_action(self, obs: torch.Tensor) -> torch.Tensor:
+        """-> the deterministic action tanh(mean), without the log density `sample` also computes."""
+        return torch.tanh(self.net(obs).chunk(2, dim=-1)[0])
+
     def sample(self, obs: torch.Tensor, deterministic: bool = False,
                noise: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """-> (action in (-1, 1), its log density, the deterministic action tanh(mean)); `noise`:
@@ -176,7 +180,7 @@ class SACAgent:
         bc_loss = None
         for _ in range(self.cfg.bc_pretrain_steps):
             batch = demo_batches()
-            bc_loss = squared_error(self.actor.sample(batch.obs, deterministic=True)[2], batch.action).mean()
+            bc_loss = squared_error(self.actor.mean_action(batch.obs), batch.action).mean()
             optimizer.zero_grad()
             bc_loss.backward()
             optimizer.step()
