@@ -7,7 +7,8 @@ same run without demos is beside it. Each run trains `--steps` env steps into be
 learning/<run>/ (rerunning continues an interrupted run), then its policy is evaluated
 deterministically on its training objects; the curve is the training episodes' success rate
 (stochastic policy) from TensorBoard. With `--encoder`, the image-mode runs (the embedding alone,
-and with the noisy object pose) train beside them.
+and with the noisy object pose) train beside them, the wrist camera at the encoder's field of
+view; `--seed N` and `--tag NAME` put runs into <run>_seedN_NAME.
 
     bench/run.sh learning               # or: .venv/bin/python bench/learning.py --steps 60000 [--encoder DIR]
 """
@@ -86,6 +87,7 @@ def main():
     parser.add_argument("--encoder", type=Path, help="a pretrained encoder (`mstactile pretrain`): runs the image runs")
     parser.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes per object")
     parser.add_argument("--seed", type=int, default=0, help="training seed (runs of seed N > 0 go to <run>_seedN)")
+    parser.add_argument("--tag", default="", help="runs go to <run>_TAG (another encoder, say)")
     args = parser.parse_args()
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     preset = json.loads(Path("train/presets/state3.json").read_text())
@@ -93,9 +95,12 @@ def main():
     summary = {"steps": args.steps, "objects": objects, "encoder": str(args.encoder), "runs": {}}
     runs = {name: RUNS[name] for name in args.runs if name in RUNS}
     if args.encoder:
-        runs |= {name: [*IMAGE_RUNS[name], "--encoder", str(args.encoder)] for name in args.runs if name in IMAGE_RUNS}
+        from maniskill_tactile.encoders import load_encoder
+
+        camera = ["--encoder", str(args.encoder), "--wrist-camera-fov", str(load_encoder(args.encoder).camera_fov)]
+        runs |= {name: [*IMAGE_RUNS[name], *camera] for name in args.runs if name in IMAGE_RUNS}
     for name, options in runs.items():
-        run = RESULTS / (name if args.seed == 0 else f"{name}_seed{args.seed}")
+        run = RESULTS / "_".join([name, *([f"seed{args.seed}"] if args.seed else []), *([args.tag] if args.tag else [])])
         if trained_steps(run) < args.steps:  # a run trained further before is kept as it is
             resume = ["--resume"] if (run / "checkpoint.pt").is_file() else ["--overwrite"]
             assert mstactile(["train", "--preset", "state3", "--out", str(run), "--total-steps", str(args.steps),

@@ -25,6 +25,7 @@ DEFAULT_MAX_HULLS = 32  # bench/collision_models.py: the grasp outcomes of the s
 DEFAULT_MAX_VISUAL_FACES = 1024  # bench/visual_faces.py: ~1.2x YCB steps/s against 4096, pictures within 2/255
 FINGER_COLLISIONS = ("taxels", "pad")
 DEFAULT_FINGER_COLLISION = "pad"  # bench/collision_models.py: same success or better, no force spikes
+DEFAULT_WRIST_CAMERA_FOV = 90.0  # degrees: ManiSkill's hand camera; encoders trained before the option saw it
 
 _checks_deferred = contextvars.ContextVar("checks_deferred", default=False)
 
@@ -142,6 +143,9 @@ class EnvConfig(Checked):
     """how many of the latest frames each observation stacks (the paper's memory of 5)"""
     wrist_camera_size: int = 64
     """wrist camera resolution (square, pixels)"""
+    wrist_camera_fov: float = DEFAULT_WRIST_CAMERA_FOV
+    """wrist camera field of view, degrees; a narrower view shows the object larger at the same
+    resolution (encoders/README.md)"""
     outside_camera_size: int = 256
     """outside view resolution of env.render() (square, pixels)"""
     episode_steps: int = 100
@@ -190,6 +194,9 @@ class EnvConfig(Checked):
         for name in ("object_max_hulls", "object_max_visual_faces"):
             if getattr(self, name) is not None:
                 _check_positive_int(name, getattr(self, name))
+        if not (isinstance(self.wrist_camera_fov, (int, float)) and 0 < self.wrist_camera_fov < 180):
+            raise ValueError(f"wrist_camera_fov={self.wrist_camera_fov!r} is not allowed; "
+                             f"it must be a number of degrees > 0 and < 180")
         for name in ("visual_noise_offset", "visual_noise_ou_std", "robot_init_qpos_noise"):
             _check_non_negative(name, getattr(self, name))
         ids = expand_objects(self.objects)

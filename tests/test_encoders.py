@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -12,7 +13,9 @@ import torch
 
 from maniskill_tactile.encoders import PretrainConfig, load_encoder, run_pretrain
 from maniskill_tactile.encoders.augment import Augmentation
+from maniskill_tactile.encoders.checkpoint import save_encoder
 from maniskill_tactile.encoders.data import contact_state, load_frames, object_pose, relative_pose
+from maniskill_tactile.encoders.networks import ImageEncoder
 from maniskill_tactile.presets import with_preset
 
 MSTACTILE = str(Path(sys.executable).with_name("mstactile"))
@@ -136,6 +139,47 @@ def test_datasets_without_wrist_images_or_of_mixed_sizes_are_refused(tiny, tmp_p
                             [{"observation.images.wrist": np.zeros((32, 32, 3), np.uint8)}] * 2)
     with pytest.raises(ValueError, match="datasets of different wrist sizes mixed"):
         load_frames([tiny, small])
+
+
+def with_collection_env(source: Path, root: Path, **env) -> Path:
+    """A copy of dataset `source` whose collection record's env options are changed (None: removed)."""
+    shutil.copytree(source, root)
+    record_file = root / "meta" / "mstactile_collection.json"
+    record = json.loads(record_file.read_text())
+    record["env"] = {k: v for k, v in {**record["env"], **env}.items() if v is not None}
+    record_file.write_text(json.dumps(record))
+    return root
+
+
+def test_the_wrist_camera_fov_travels_from_the_dataset_to_the_encoder(tiny, tmp_path):
+    narrow = with_collection_env(tiny, tmp_path / "narrow", wrist_camera_fov=50.0)
+    unrecorded = with_collection_env(tiny, tmp_path / "unrecorded", wrist_camera_fov=None)
+    assert load_frames([tiny])[0].camera_fov == 90.0 and load_frames([unrecorded])[0].camera_fov == 90.0
+    with pytest.raises(ValueError, match=r"datasets of different wrist camera fields of view mixed \(degrees\)"):
+        load_frames([tiny, narrow])
+    with pytest.raises(ValueError, match="--heldout-data wrist camera field of view is 90.0 degrees, --data's 50.0"):
+        run_pretrain(tiny_config(narrow, tmp_path / "refused", heldout_data=(tiny,)))
+    assert not (tmp_path / "refused").exists()
+    assert run_pretrain(tiny_config(narrow, tmp_path / "ck", heldout_data=(), architecture="keypoints")) == 0
+    encoder = load_encoder(tmp_path / "ck")
+    assert encoder.camera_fov == 50.0 and encoder.embed(load_frames([narrow])[0].images[:3]).shape == (3, 64)
+
+
+def test_a_conv_encoder_saved_before_the_fov_option_still_loads(tmp_path):
+    """Its parameter names are the checkpoints' (no renamed layer), and a spec without the field of
+    view is ManiSkill's 90 degree hand camera, the only one before the option."""
+    torch.manual_seed(0)
+    encoder = ImageEncoder("conv", 64, 8)
+    assert [k for k in encoder.state_dict() if k.startswith("network.convs")] == [
+        f"network.convs.{i}.{p}" for i in (0, 2, 4, 6) for p in ("weight", "bias")]
+    save_encoder(encoder, tmp_path)
+    saved = torch.load(tmp_path / "encoder.pt", weights_only=True)
+    del saved["spec"]["camera_fov"]
+    torch.save(saved, tmp_path / "encoder.pt")
+    loaded = load_encoder(tmp_path)
+    assert loaded.camera_fov == 90.0
+    images = torch.randint(0, 256, (2, 64, 64, 3), dtype=torch.uint8)
+    assert torch.equal(loaded.embed(images), encoder.eval()(images.permute(0, 3, 1, 2).float()))
 
 
 def test_object_pose_in_the_tcp_frame_by_column_name():

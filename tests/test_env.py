@@ -89,13 +89,15 @@ def test_zero_brdf_table_renders_the_same_pixels():
     assert np.array_equal(*pictures)
 
 
-def test_what_the_software_renderer_skips_changes_no_pixel(monkeypatch):
+@pytest.mark.parametrize("fov", [90.0, 120.0])
+def test_what_the_software_renderer_skips_changes_no_pixel(monkeypatch, fov):
     """The wrist pictures with the bodies out of view hidden and the ground cropped to
-    GROUND_DRAWN_HALF_WIDTH_M (envs/rendering.py) are ManiSkill's, every body drawn on its whole
-    100 m ground, over random arm poses that look far over the floor. Both skips do act: bodies
-    are hidden, and a crop nearer than the far plane's reach changes the pictures."""
+    `ground_drawn_half_width` (envs/rendering.py) are ManiSkill's, every body drawn on its whole
+    100 m ground, over random arm poses that look far over the floor, also through a wider view.
+    Both skips do act: bodies are hidden, and a crop nearer than the far plane's reach changes the
+    pictures."""
     monkeypatch.setattr(tactile_grasp, "crop_ground", lambda ground, half_width: None)  # ManiSkill's ground
-    env = gym.make("TactileGrasp-v1", objects=["box:0.04x0.04x0.05"], obs_mode="rgb")
+    env = gym.make("TactileGrasp-v1", objects=["box:0.04x0.04x0.05"], obs_mode="rgb", wrist_camera_fov=fov)
     env.reset(seed=0)
     base = env.unwrapped
     low, high = base.agent.robot.get_qlimits()[0].T
@@ -117,7 +119,7 @@ def test_what_the_software_renderer_skips_changes_no_pixel(monkeypatch):
     with hidden_outside_view([camera], base.scene.sub_scenes):
         hidden = [body.entity.name for body in render_bodies(base.scene.sub_scenes[0]) if body.visibility == 0]
     ground = base.table_scene.ground
-    crop_ground(ground, tactile_grasp.GROUND_DRAWN_HALF_WIDTH_M)
+    crop_ground(ground, tactile_grasp.ground_drawn_half_width(fov))
     cropped = pictures(base.capture_sensor_data)
     crop_ground(ground, 5.0)
     too_near = pictures(base.capture_sensor_data)
@@ -125,7 +127,7 @@ def test_what_the_software_renderer_skips_changes_no_pixel(monkeypatch):
     assert np.array_equal(whole, culled)
     assert np.array_equal(whole, cropped)
     assert not np.array_equal(whole, too_near)
-    assert "panda_link1" in hidden and "panda_hand" not in hidden  # the wrist camera looks past the hand's fingers
+    assert "panda_link2" in hidden and "panda_hand" not in hidden  # the wrist camera looks past the hand's fingers
 
 
 def test_tactile_zero_before_contact_and_opposite_while_holding(box_env):
@@ -238,3 +240,20 @@ def test_texture_folder_images_are_used(tmp_path):
 def test_bad_input_is_named_at_construction(kwargs, message):
     with pytest.raises(ValueError, match=message):
         gym.make("TactileGrasp-v1", **kwargs)
+
+
+@pytest.mark.parametrize("fov", [50.0, 90.0])
+def test_wrist_camera_fov_sets_the_focal_length(fov):
+    env = gym.make("TactileGrasp-v1", objects=["box:0.04x0.04x0.05"], obs_mode="rgb", wrist_camera_fov=fov)
+    obs, _ = env.reset(seed=0)
+    intrinsic = env.unwrapped._sensors[tactile_grasp.WRIST_CAMERA].get_params()["intrinsic_cv"][0]
+    assert obs["sensor_data"][tactile_grasp.WRIST_CAMERA]["rgb"].shape == (1, 64, 64, 3)
+    assert float(intrinsic[1, 1]) == pytest.approx(32 / np.tan(np.deg2rad(fov) / 2), rel=1e-4)
+    env.close()
+
+
+@pytest.mark.parametrize("fov", [0, 180, 200.0, float("nan"), "wide"])
+def test_wrist_camera_fov_outside_0_to_180_degrees_is_refused(fov):
+    message = r"wrist_camera_fov=.* is not allowed; it must be a number of degrees > 0 and < 180"
+    with pytest.raises(ValueError, match=message):
+        gym.make("TactileGrasp-v1", objects=["box:0.04x0.04x0.05"], wrist_camera_fov=fov)

@@ -163,10 +163,22 @@ def test_bad_input_exits_2_with_one_line(args, message, tmp_path, capsys):
     assert not (tmp_path / "run").exists()
 
 
-def test_an_encoder_of_another_image_size_is_refused(tiny_encoder, tmp_path):
-    with pytest.raises(ValueError, match="takes 64x64 images; --wrist-camera-size is 128"):
+@pytest.mark.parametrize("change,message", [(dict(wrist_camera_size=128), "takes 64x64 images; --wrist-camera-size is 128"),
+                                            (dict(wrist_camera_fov=50.0), "was trained on a 90 degree wrist camera; "
+                                                                          "--wrist-camera-fov is 50")])
+def test_an_encoder_of_another_wrist_camera_is_refused(tiny_encoder, tmp_path, change, message):
+    with pytest.raises(ValueError, match=message):
         run_train(TrainConfig(out=tmp_path / "run", encoder=tiny_encoder,
-                              env=TrainConfig().env.replace(objects=tuple(OBJECTS), wrist_camera_size=128)))
+                              env=TrainConfig().env.replace(objects=tuple(OBJECTS), **change)))
+    assert not (tmp_path / "run").exists()
+
+
+def test_the_policy_input_refuses_an_env_of_another_wrist_camera_fov(tiny_encoder):
+    env = make_cpu_env(objects=OBJECTS, episode_steps=20, obs_mode="rgb", wrist_camera_fov=60.0)
+    with pytest.raises(ValueError, match="encoder camera field of view 90 degrees does not match the env's "
+                                         "wrist_camera_fov 60"):
+        PolicyInput(env.unwrapped, load_encoder(tiny_encoder))
+    env.close()
 
 
 def test_a_policy_refuses_an_env_it_was_not_trained_for(tmp_path):

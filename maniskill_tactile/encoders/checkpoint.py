@@ -1,6 +1,6 @@
 """The checkpoint folder of a pretraining run and the frozen encoder loaded from it.
 
-    encoder.pt        {"spec": architecture / image_size / embedding_dim, "state_dict": weights
+    encoder.pt        {"spec": architecture / image_size / embedding_dim / camera_fov, "state_dict": weights
                        with the input normalization}: all `load_encoder` needs
     train_state.pt    step, encoder + objective heads + optimizer + RNG states (resume)
     config.json       the full PretrainConfig
@@ -66,6 +66,7 @@ class FrozenEncoder(nn.Module):
         self.encoder = encoder.requires_grad_(False)
         self.image_size: int = encoder.spec["image_size"]
         self.embedding_dim: int = encoder.spec["embedding_dim"]
+        self.camera_fov: float = encoder.spec["camera_fov"]
         super().train(False)
 
     def train(self, mode: bool = True) -> FrozenEncoder:

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from maniskill_tactile.config import DEFAULT_WRIST_CAMERA_FOV
 from maniskill_tactile.data.schema import TACTILE_FIELD_SHAPE, WRIST_KEY
 from maniskill_tactile.rotations import quaternion_to_matrix
 
@@ -42,6 +43,8 @@ class Frames:
     """(N, 6) object orientation in the TCP frame: first two columns of its rotation matrix"""
     contact: np.ndarray
     """(N, 2) float 0/1: left and right finger touching"""
+    camera_fov: float = DEFAULT_WRIST_CAMERA_FOV
+    """degrees: the wrist camera's field of view"""
 
     @property
     def in_range(self) -> np.ndarray:
@@ -58,7 +61,7 @@ class Frames:
     def select(self, mask: np.ndarray) -> Frames:
         index = np.flatnonzero(mask)
         return Frames(self.images[torch.as_tensor(index)], self.episode[index], self.object_position[index],
-                      self.object_rotation[index], self.contact[index])
+                      self.object_rotation[index], self.contact[index], self.camera_fov)
 
     def split_by_episode(self, validation_fraction: float, seed: int) -> tuple[Frames, Frames]:
         """(train, validation), whole episodes each; at least one of each when there are >= 2 episodes."""
@@ -154,14 +157,24 @@ def wrist_size(dataset) -> int:
     return height
 
 
+def wrist_fov(dataset) -> float:
+    """Degrees: the wrist camera's field of view in the dataset's collection record (a dataset
+    collected before the option, or without a record, had the default)."""
+    env = (collection_record(dataset) or {}).get("env") or {}
+    return float(env.get("wrist_camera_fov", DEFAULT_WRIST_CAMERA_FOV))
+
+
 def load_frames(roots: list[Path], episode_offset: int = 0) -> tuple[Frames, list[dict]]:
-    """Frames of all `roots` (one wrist size) and each dataset's fingerprint."""
+    """Frames of all `roots` (one wrist camera: size and field of view) and each dataset's fingerprint."""
     if not roots:
         raise ValueError("no dataset given; pass --data DIR [DIR ...]")
     datasets = [open_dataset(Path(root)) for root in roots]
     sizes = {str(d.root): wrist_size(d) for d in datasets}
     if len(set(sizes.values())) > 1:
         raise ValueError(f"datasets of different wrist sizes mixed: {sizes}")
+    fovs = {str(d.root): wrist_fov(d) for d in datasets}
+    if len(set(fovs.values())) > 1:
+        raise ValueError(f"datasets of different wrist camera fields of view mixed (degrees): {fovs}")
     parts, fingerprints = [], []
     for dataset in datasets:
         table = dataset.hf_dataset.with_format("numpy")[:]
@@ -178,13 +191,18 @@ def load_frames(roots: list[Path], episode_offset: int = 0) -> tuple[Frames, lis
         episode_offset += dataset.meta.total_episodes
         fingerprints.append(fingerprint(dataset))
     frames = Frames(torch.cat([p.images for p in parts]), *(np.concatenate([getattr(p, f) for p in parts]) for f in
-                                                             ("episode", "object_position", "object_rotation", "contact")))
+                                                             ("episode", "object_position", "object_rotation", "contact")),
+                    camera_fov=fovs[str(datasets[0].root)])
     return frames, fingerprints
+
+
+def collection_record(dataset) -> dict | None:
+    """The dataset's `mstactile collect` record (env options, policy, ...), if it has one."""
+    return next((json.loads((dataset.root / f).read_text()) for f in COLLECTION_FILES
+                 if (dataset.root / f).is_file()), None)
 
 
 def fingerprint(dataset) -> dict:
     """What identifies a dataset in a checkpoint: path, counts, wrist size and its collection options."""
-    collection = next((json.loads((dataset.root / f).read_text()) for f in COLLECTION_FILES
-                       if (dataset.root / f).is_file()), None)
     return dict(path=str(Path(dataset.root).resolve()), episodes=dataset.meta.total_episodes,
-                frames=dataset.num_frames, wrist_size=wrist_size(dataset), collection=collection)
+                frames=dataset.num_frames, wrist_size=wrist_size(dataset), collection=collection_record(dataset))

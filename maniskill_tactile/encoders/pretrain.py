@@ -44,7 +44,7 @@ class PretrainConfig:
     preset: Path | None = None
     """JSON file of options (encoders/presets/); options given on the command line win"""
     architecture: str = "conv"
-    """conv (SAC-AE / DrQ style, 64 or 128 px) or resnet18"""
+    """conv (SAC-AE / DrQ style, 64 or 128 px), keypoints (convs and a spatial softmax) or resnet18"""
     embedding_dim: int = 64
     """size of the embedding"""
     resnet_weights: Path | None = None
@@ -218,6 +218,9 @@ def run_pretrain(cfg: PretrainConfig) -> int:
     heldout, heldout_prints = load_frames(list(cfg.heldout_data)) if cfg.heldout_data else (None, [])
     if heldout is not None and heldout.image_size != frames.image_size:
         raise ValueError(f"--heldout-data wrist images are {heldout.image_size} px, --data's {frames.image_size} px")
+    if heldout is not None and heldout.camera_fov != frames.camera_fov:
+        raise ValueError(f"--heldout-data wrist camera field of view is {heldout.camera_fov} degrees, "
+                         f"--data's {frames.camera_fov}")
     train, val = frames.split_by_episode(cfg.validation_fraction, cfg.seed)
     prepare_out(cfg)
     out = cfg.out
@@ -230,7 +233,7 @@ def run_pretrain(cfg: PretrainConfig) -> int:
     else:
         mean, std = image_statistics(train)
     encoder = ImageEncoder(cfg.architecture, frames.image_size, cfg.embedding_dim, mean, std,
-                           cfg.resnet_weights).to(device)
+                           cfg.resnet_weights, frames.camera_fov).to(device)
     state_mean, state_scale = state_standardization(train)
     objectives = build_objectives(cfg.objective_weights(), encoder, state_mean, state_scale).to(device)
     optimizer = make_optimizer(encoder, objectives, cfg.learning_rate)

@@ -44,9 +44,14 @@ CONTACT_THRESHOLD_N = 0.05
 GRASP_REWARD = 1000.0
 CONTACT_OFFSET = 2e-3  # m (ManiSkill's default: 2e-2)
 CAMERA_FAR_M = 10.0  # the cameras' far plane
-# The ground a camera can see: the far plane's corners (the wrist camera's 90 degrees: far x sqrt(3)
-# away) from a camera within 2 m of the origin (the arm's reach from its base).
-GROUND_DRAWN_HALF_WIDTH_M = CAMERA_FAR_M * np.sqrt(3) + 2.0
+
+
+def ground_drawn_half_width(wrist_camera_fov: float) -> float:
+    """Metres of ground a camera can see: the far plane's corners (far x sqrt(1 + 2 tan^2(fov / 2))
+    away; never less than for 90 degrees, which also covers the outside view's 1 rad) from a camera
+    within 2 m of the origin (the arm's reach from its base)."""
+    half_tan = np.tan(np.deg2rad(max(wrist_camera_fov, 90.0)) / 2)
+    return float(CAMERA_FAR_M * np.sqrt(1 + 2 * half_tan ** 2) + 2.0)
 
 
 @register_env("TactileGrasp-v1", max_episode_steps=None)
@@ -134,7 +139,8 @@ class TactileGraspEnv(BaseEnv):
     def _default_sensor_configs(self):
         return [
             CameraConfig(WRIST_CAMERA, sapien.Pose(), self.config.wrist_camera_size, self.config.wrist_camera_size,
-                         fov=np.pi / 2, near=0.01, far=CAMERA_FAR_M, mount=self.agent.robot.links_map["camera_link"])
+                         fov=np.deg2rad(self.config.wrist_camera_fov), near=0.01, far=CAMERA_FAR_M,
+                         mount=self.agent.robot.links_map["camera_link"])
         ]
 
     @property
@@ -161,7 +167,7 @@ class TactileGraspEnv(BaseEnv):
     def _load_scene(self, options: dict):
         self.table_scene = TableSceneBuilder(self, robot_init_qpos_noise=0)
         self.table_scene.build()
-        crop_ground(self.table_scene.ground, GROUND_DRAWN_HALF_WIDTH_M)
+        crop_ground(self.table_scene.ground, ground_drawn_half_width(self.config.wrist_camera_fov))
         self.table_materials = [_table_materials(entity) for entity in self.table_scene.table._objs]
 
         index = options.get("object_index")  # reset(options=dict(reconfigure=True, object_index=...))

@@ -116,6 +116,9 @@ def resolve(cfg: TrainConfig) -> TrainConfig:
         if encoder.image_size != cfg.env.wrist_camera_size:
             raise ValueError(f"--encoder {str(cfg.encoder)!r} takes {encoder.image_size}x{encoder.image_size} images; "
                              f"--wrist-camera-size is {cfg.env.wrist_camera_size}")
+        if encoder.camera_fov != cfg.env.wrist_camera_fov:
+            raise ValueError(f"--encoder {str(cfg.encoder)!r} was trained on a {encoder.camera_fov:g} degree wrist camera; "
+                             f"--wrist-camera-fov is {cfg.env.wrist_camera_fov:g}")
     return cfg
 
 
