@@ -92,7 +92,7 @@ def test_zero_brdf_table_renders_the_same_pixels():
 @pytest.mark.parametrize("fov", [90.0, 120.0])
 def test_what_the_software_renderer_skips_changes_no_pixel(monkeypatch, fov):
     """The wrist pictures with the bodies out of view hidden and the ground cropped to
-    `ground_drawn_half_width` (envs/rendering.py) are ManiSkill's, every body drawn on its whole
+    `ground_drawn_half_width` (envs/tactile_grasp.py) are ManiSkill's, every body drawn on its whole
     100 m ground, over random arm poses that look far over the floor, also through a wider view.
     Both skips do act: bodies are hidden, and a crop nearer than the far plane's reach changes the
     pictures."""
@@ -127,7 +127,8 @@ def test_what_the_software_renderer_skips_changes_no_pixel(monkeypatch, fov):
     assert np.array_equal(whole, culled)
     assert np.array_equal(whole, cropped)
     assert not np.array_equal(whole, too_near)
-    assert "panda_link2" in hidden and "panda_hand" not in hidden  # the wrist camera looks past the hand's fingers
+    out_of_view = {"panda_link1", "panda_link2"} if fov == 90.0 else {"panda_link2"}  # the wider view sees link 1
+    assert out_of_view <= set(hidden) and "panda_hand" not in hidden  # the wrist camera looks past the hand's fingers
 
 
 def test_tactile_zero_before_contact_and_opposite_while_holding(box_env):
