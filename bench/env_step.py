@@ -4,7 +4,8 @@ PickSingleYCB-v1 with panda_wristcam at the same camera resolution.
 
 Our env runs the scripted grasp (so contacts and tactile are live); its figure includes the
 stability check that runs inside each episode's last step. Only env.step calls are timed, not
-resets. N processes run one env each, in parallel: N * steps / the slowest one's time. Each row
+resets. N processes run one env each, in parallel, and start timing together (after every one has
+built its env and taken its warm-up steps): N * steps / the slowest one's time. Each row
 is measured before, after, before, after (a fresh process each time) and the better of each
 pair kept, so both columns see the same drift of a shared VM. YCB rows need
 ../shared/maniskill (or $MS_ASSET_DIR).
@@ -38,6 +39,14 @@ ROWS = [
 ]
 
 
+_start_together = None  # a worker process's barrier: the N processes of a row time the same interval
+
+
+def _share_barrier(barrier):
+    global _start_together
+    _start_together = barrier
+
+
 def _ours(objects: str, obs_mode: str, tactile: str, size: int) -> float:
     from maniskill_tactile.cpu_env import configure_env_process, make_cpu_env
 
@@ -53,6 +62,8 @@ def timed_scripted_steps(env) -> float:
 
     base, policy, timed, done, seed = env.unwrapped, None, 0.0, True, 0
     for i in range(WARMUP + STEPS):
+        if i == WARMUP and _start_together is not None:
+            _start_together.wait()
         if done:
             env.reset(seed=seed)
             seed += 1
@@ -78,6 +89,8 @@ def _stock(size: int) -> float:
     env.reset(seed=0)
     timed = 0.0
     for i in range(WARMUP + STEPS):
+        if i == WARMUP and _start_together is not None:
+            _start_together.wait()
         action = torch.as_tensor(env.action_space.sample())
         start = time.perf_counter()
         _, _, terminated, truncated, _ = env.step(action)
@@ -99,7 +112,8 @@ def measure(row: tuple) -> float:
     *spec, processes = row
     if processes == 1:
         return STEPS / _timed(tuple(spec))
-    with mp.get_context("spawn").Pool(processes) as pool:
+    context = mp.get_context("spawn")
+    with context.Pool(processes, initializer=_share_barrier, initargs=(context.Barrier(processes),)) as pool:
         times = pool.map(_timed, [tuple(spec)] * processes)
     return processes * STEPS / max(times)
 

@@ -21,7 +21,7 @@ import torch
 from maniskill_tactile.encoders import load_encoder
 from maniskill_tactile.encoders.checkpoint import is_checkpoint
 from maniskill_tactile.encoders.data import load_frames
-from maniskill_tactile.encoders.probes import PIXEL_PROBE_SIZE, Ridge, embed_frames, raw_pixels
+from maniskill_tactile.encoders.probes import PIXEL_PROBE_SIZE, Ridge, embed_frames, r2_per_column, raw_pixels
 
 RESULTS = Path(__file__).parent / "results" / "probe_axes.json"
 DEFAULT_ENCODER = Path(__file__).parents[1] / "encoders" / "checkpoints" / "default"
@@ -30,9 +30,8 @@ DEFAULT_ENCODER = Path(__file__).parents[1] / "encoders" / "checkpoints" / "defa
 def axis_scores(prediction: np.ndarray, target: np.ndarray) -> dict:
     """Per axis (x, y, z): R^2 against the frames' own mean, RMSE and std in mm."""
     prediction, target = prediction.astype(np.float64), target.astype(np.float64)
-    sse = ((prediction - target) ** 2).sum(0)
-    sst = ((target - target.mean(0)) ** 2).sum(0)
-    return dict(r2=(1 - sse / sst).round(3).tolist(), rmse_mm=(1000 * np.sqrt(sse / len(target))).round(1).tolist(),
+    rmse = np.sqrt(((prediction - target) ** 2).mean(0))
+    return dict(r2=r2_per_column(prediction, target).round(3).tolist(), rmse_mm=(1000 * rmse).round(1).tolist(),
                 std_mm=(1000 * target.std(0)).round(1).tolist())
 
 

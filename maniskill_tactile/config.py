@@ -186,8 +186,10 @@ class EnvConfig(Checked):
         if self.texture_folder is not None:
             object.__setattr__(self, "texture_folder", str(self.texture_folder))
         self.tactile_spec  # noqa: B018  (parses the mode and K: a bad one raises here)
-        for name in ("frame_stack", "wrist_camera_size", "outside_camera_size", "episode_steps"):
+        for name in ("frame_stack", "episode_steps"):
             _check_positive_int(name, getattr(self, name))
+        for name in ("wrist_camera_size", "outside_camera_size"):
+            _check_camera_size(name, getattr(self, name))
         if self.finger_collision not in FINGER_COLLISIONS:
             raise ValueError(f"finger_collision={self.finger_collision!r} is not allowed; "
                              f"allowed: {', '.join(FINGER_COLLISIONS)}")
@@ -269,6 +271,16 @@ def check_policy_input(trained: dict, env: EnvConfig, where: str):
 def _check_positive_int(name: str, value):
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ValueError(f"{name}={value!r} is not allowed; it must be a positive integer")
+
+
+CAMERA_SIZE_RANGE = (16, 1024)  # pixels; even, as the video codecs' 4:2:0 frames need
+
+
+def _check_camera_size(name: str, value):
+    low, high = CAMERA_SIZE_RANGE
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high or value % 2:
+        raise ValueError(f"{name}={value!r} is not allowed; it must be an even number of pixels in [{low}, {high}] "
+                         "(videos need even sizes)")
 
 
 def _check_non_negative(name: str, value):

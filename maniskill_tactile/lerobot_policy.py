@@ -17,6 +17,7 @@ import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Callable, TypeVar
 
 import torch
 
@@ -24,6 +25,8 @@ from maniskill_tactile.data.schema import (ACTION_NAMES, STATE_NAMES, TACTILE_FI
                                            tactile_key, tactile_names)
 from maniskill_tactile.envs.tactile_grasp import TactileGraspEnv
 from maniskill_tactile.tactile import TACTILE_MODES, TactileSpec
+
+T = TypeVar("T")
 
 STATE_KEY = "observation.state"
 ENV_STATE_KEY = "observation.environment_state"
@@ -52,8 +55,8 @@ def read_checkpoint(folder: str | None) -> LeRobotCheckpoint:
     if missing:
         raise ValueError(f"{where} is not allowed; {str(path / missing[0])!r} does not exist (DIR must be a "
                          "`pretrained_model` folder of lerobot-train)")
-    config = json.loads((path / "config.json").read_text())
-    inputs = {key: tuple(ft["shape"]) for key, ft in config["input_features"].items()}
+    inputs = read_json(path / "config.json", where,
+                       lambda config: {key: tuple(ft["shape"]) for key, ft in config["input_features"].items()})
     features = _dataset_features(path, where)
     if features.get("action", {}).get("names") != list(ACTION_NAMES):
         raise ValueError(f"{where}: its dataset's action names are {features.get('action', {}).get('names')}; "
@@ -88,12 +91,22 @@ def _dataset_features(folder: Path, where: str) -> dict:
     where lerobot-train found it: --dataset.root, else $HF_LEROBOT_HOME/<repo_id>."""
     from lerobot.utils.constants import HF_LEROBOT_HOME  # a light module: paths only
 
-    dataset = json.loads((folder / "train_config.json").read_text())["dataset"]
-    info = Path(dataset["root"] or HF_LEROBOT_HOME / dataset["repo_id"]) / "meta" / "info.json"
+    info = read_json(folder / "train_config.json", where, lambda config: Path(
+        config["dataset"]["root"] or HF_LEROBOT_HOME / config["dataset"]["repo_id"]) / "meta" / "info.json")
     if not info.is_file():
         raise ValueError(f"{where}: its training dataset's {str(info)!r} does not exist; the feature names "
                          "there say what observation.state holds")
-    return json.loads(info.read_text())["features"]
+    return read_json(info, where, lambda meta: dict(meta["features"]))
+
+
+def read_json(path: Path, where: str, read: Callable[[Any], T]) -> T:
+    """read(the JSON in `path`); a file that is no JSON, or lacks what `read` takes from it, is a
+    one-line ValueError naming the file (a hand-edited or truncated checkpoint)."""
+    try:
+        return read(json.loads(path.read_text()))
+    except (json.JSONDecodeError, KeyError, TypeError, AttributeError, ValueError) as error:
+        raise ValueError(f"{where}: {str(path)!r} is not what lerobot-train writes there "
+                         f"({type(error).__name__}: {error})") from None
 
 
 def tactile_spec(names: list[str], where: str) -> TactileSpec:

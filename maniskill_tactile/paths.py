@@ -1,6 +1,7 @@
 """Where the toolkit keeps generated files."""
 
 import os
+import shutil
 from pathlib import Path
 
 
@@ -10,3 +11,32 @@ def cache_dir(*parts: str) -> Path:
     path = root.joinpath(*parts)
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+def clear_for_overwrite(out: Path, ours: bool, what: str) -> None:
+    """`--overwrite`: delete the output folder `out`, but only a folder this stage wrote (`ours`:
+    its record file is there) and never one that holds the working directory (`--out ""` is
+    the working directory). An empty folder is left as it is."""
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise ValueError(f"--out={str(out)!r} is a file, not a folder")
+    if not any(out.iterdir()):
+        return
+    if not ours:
+        raise ValueError(f"--overwrite: {str(out)!r} is not {what}; refusing to delete it")
+    if Path.cwd().resolve().is_relative_to(out.resolve()):
+        raise ValueError(f"--overwrite: {str(out)!r} holds the working directory; refusing to delete it")
+    shutil.rmtree(out)
+
+
+def load_torch_file(path: Path, what: str, weights_only: bool = True):
+    """torch.load of `path` onto the CPU; a file torch cannot read (not a torch file, truncated)
+    is a one-line ValueError naming `what` and the file, not an unpickling traceback."""
+    import torch
+
+    try:
+        return torch.load(path, map_location="cpu", weights_only=weights_only)
+    except Exception as error:  # on a file it cannot read torch raises UnpicklingError, RuntimeError, struct.error, ...
+        reason = (str(error).strip().splitlines() or [""])[0]
+        raise ValueError(f"{what} {str(path)!r} is not a readable torch file ({type(error).__name__}: {reason})") from None

@@ -85,6 +85,7 @@ def _checkpoint(argument: str | None):
     except ModuleNotFoundError as exc:
         raise ValueError(f"policy 'checkpoint:{argument}' needs the module {TRAINED_POLICY_MODULE} "
                          f"(of `mstactile train`), which is missing: {exc}") from None
+    module.check_policy_folder(argument)
     return lambda env: module.load_trained_policy(argument, env)
 
 

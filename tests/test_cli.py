@@ -122,3 +122,37 @@ def test_an_output_folder_that_cannot_be_made_is_one_line(stage, tmp_path, capsy
     (tmp_path / "file").write_text("")
     assert main([stage, "--out", str(tmp_path / "file" / "out")]) == 2
     assert str(tmp_path / "file") in one_line_error(capsys)
+
+
+@pytest.mark.parametrize("stage", ["collect", "train", "evaluate"])  # pretrain reads its data first
+@pytest.mark.parametrize("out", ["", ".", "theirs"])
+def test_overwrite_never_deletes_a_folder_the_stage_did_not_write(stage, out, tmp_path, capsys, monkeypatch):
+    """`--out ""` is the working directory: --overwrite once emptied it before failing."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "theirs").mkdir()
+    (tmp_path / "theirs" / "notes.txt").write_text("keep")
+    (tmp_path / "notes.txt").write_text("keep")
+    assert main([stage, "--out", out, "--overwrite"]) == 2
+    err = one_line_error(capsys)
+    assert "refusing to delete it" in err or "holds no evaluation" in err, err
+    assert (tmp_path / "notes.txt").read_text() == (tmp_path / "theirs" / "notes.txt").read_text() == "keep"
+
+
+def test_clear_for_overwrite_deletes_only_its_own_folder_never_the_working_directory(tmp_path, monkeypatch):
+    from maniskill_tactile.paths import clear_for_overwrite
+
+    ours = tmp_path / "run"
+    (ours / "sub").mkdir(parents=True)
+    (ours / "record.json").write_text("{}")
+    monkeypatch.chdir(ours / "sub")
+    with pytest.raises(ValueError, match="holds the working directory"):
+        clear_for_overwrite(ours, True, "a run")
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ValueError, match=f"--out='{ours / 'record.json'}' is a file, not a folder"):
+        clear_for_overwrite(ours / "record.json", True, "a run")
+    (tmp_path / "empty").mkdir()
+    clear_for_overwrite(tmp_path / "empty", False, "a run")  # nothing to delete: left as it is
+    clear_for_overwrite(tmp_path / "missing", False, "a run")
+    assert (tmp_path / "empty").is_dir() and ours.is_dir()
+    clear_for_overwrite(ours, True, "a run")
+    assert not ours.exists()

@@ -257,3 +257,12 @@ def test_runs_share_the_episodes_evenly(todo, workers, longest, lengths):
 def test_inspect_refuses_a_folder_that_is_no_dataset(tmp_path):
     result = mstactile("inspect", str(tmp_path))
     assert result.returncode == 2 and "is not a LeRobot dataset" in result.stderr
+
+
+@pytest.mark.parametrize("info", ["{}", '{"codebase_version": "v3.0"}', "not json", '{"features": 3}'])
+def test_inspect_refuses_a_dataset_whose_metadata_lerobot_cannot_read(tmp_path, info):
+    (tmp_path / "meta").mkdir()
+    (tmp_path / "meta" / "info.json").write_text(info)
+    result = mstactile("inspect", str(tmp_path))
+    assert result.returncode == 2 and "is not a readable LeRobot dataset" in result.stderr, result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr

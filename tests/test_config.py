@@ -54,6 +54,16 @@ def test_bad_option_is_refused_by_the_config(name, value):
             EnvConfig(**{name: value})
 
 
+@pytest.mark.parametrize("name", ["wrist_camera_size", "outside_camera_size"])
+@pytest.mark.parametrize("size", [-2, 0, 1, 8, 14, 33, 65, 1026, 100000])
+def test_a_camera_size_is_even_and_in_range(name, size):
+    """An odd size failed in the video encoder, a huge one in the renderer, size 1 wrote empty videos."""
+    with pytest.raises(ValueError, match=f"{name}={size} is not allowed; it must be an even number of pixels "
+                                         "in \\[16, 1024\\]"):
+        EnvConfig(**{name: size})
+    assert getattr(EnvConfig(**{name: 16}), name) == 16 and getattr(EnvConfig(**{name: 1024}), name) == 1024
+
+
 @pytest.mark.parametrize("stage", ["collect", "rollout"])
 @pytest.mark.parametrize("name,value", [*ENV_BAD.items(), *CHECK_BAD.items()])
 def test_bad_option_exits_2_with_one_line_and_writes_nothing(stage, name, value, tmp_path, capsys):

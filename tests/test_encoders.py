@@ -104,6 +104,27 @@ def test_bad_folders_raise_one_line(tiny, tmp_path):
         load_frames([])
 
 
+@pytest.mark.parametrize("content", [b"", b"junk", b"PK\x03\x04truncated"])
+def test_a_file_torch_cannot_read_is_one_line_for_encoders_and_resnet_weights(tmp_path, content):
+    (tmp_path / "ck").mkdir()
+    (tmp_path / "ck" / "encoder.pt").write_bytes(content)
+    with pytest.raises(ValueError, match="the encoder checkpoint .*encoder.pt' is not a readable torch file") as info:
+        load_encoder(tmp_path / "ck")
+    assert "\n" not in str(info.value)
+    with pytest.raises(ValueError, match="--resnet-weights .*encoder.pt' is not a readable torch file") as info:
+        ImageEncoder("resnet18", 64, 16, [0.5] * 3, [0.2] * 3, tmp_path / "ck" / "encoder.pt")
+    assert "\n" not in str(info.value)
+
+
+def test_a_torch_file_that_is_no_encoder_is_one_line(tmp_path):
+    (tmp_path / "ck").mkdir()
+    torch.save([1, 2], tmp_path / "ck" / "encoder.pt")
+    with pytest.raises(ValueError, match="is not an encoder of `mstactile pretrain`"):
+        load_encoder(tmp_path / "ck")
+    with pytest.raises(ValueError, match="holds a list, not a state dict"):
+        ImageEncoder("resnet18", 64, 16, [0.5] * 3, [0.2] * 3, tmp_path / "ck" / "encoder.pt")
+
+
 def test_preset_fills_the_options_left_at_their_defaults(tmp_path):
     preset = tmp_path / "p.json"
     preset.write_text(json.dumps(dict(data=["a", "b"], steps=7, state_weight=0.5)))
@@ -155,7 +176,7 @@ def test_the_wrist_camera_fov_travels_from_the_dataset_to_the_encoder(tiny, tmp_
     narrow = with_collection_env(tiny, tmp_path / "narrow", wrist_camera_fov=50.0)
     unrecorded = with_collection_env(tiny, tmp_path / "unrecorded", wrist_camera_fov=None)
     assert load_frames([tiny])[0].camera_fov == 90.0 and load_frames([unrecorded])[0].camera_fov == 90.0
-    with pytest.raises(ValueError, match=r"datasets of different wrist camera fields of view mixed \(degrees\)"):
+    with pytest.raises(ValueError, match=r"datasets of different wrist camera fields of view \(degrees\) mixed"):
         load_frames([tiny, narrow])
     with pytest.raises(ValueError, match="--heldout-data wrist camera field of view is 90.0 degrees, --data's 50.0"):
         run_pretrain(tiny_config(narrow, tmp_path / "refused", heldout_data=(tiny,)))

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from maniskill_tactile.config import EnvConfig
+from maniskill_tactile.data.collect import CollectConfig, run_collect
 from maniskill_tactile.evaluation import EvaluateConfig, run_evaluate
 from maniskill_tactile.evaluation.report import PLOTS, plot_success_comparison
 from maniskill_tactile.evaluation.run import JOURNAL_FILE, read_journal
@@ -179,6 +180,33 @@ def test_bad_input_is_one_line_and_writes_nothing(options, message, tmp_path):
         run_evaluate(EvaluateConfig(**{"sets": BOXES, "out": tmp_path / "out", **options}))
     assert "\n" not in str(info.value)
     assert not (tmp_path / "out").exists()
+
+
+FULL_RECORD = dict(agent={}, obs_dim=10, action_low=[-1.0] * 8, action_high=[1.0] * 8)
+
+
+@pytest.mark.parametrize("change, weights, message", [
+    (dict(), False, "has no agent.pt \\(its weights\\) beside its policy.json"),
+    (dict(FULL_RECORD, algorithm="ppo"), True, "algorithm 'ppo' is not one of sac, mpo"),
+    (dict(), True, "its policy.json lacks the key 'agent'"),
+    (dict(FULL_RECORD, encoder="/moved/encoder"), True, "the encoder '/moved/encoder', which is no encoder checkpoint"),
+])
+@pytest.mark.parametrize("stage", ["evaluate", "collect"])
+def test_a_broken_trained_policy_folder_is_refused_before_anything_is_written(stage, change, weights, message,
+                                                                            tmp_path):
+    """Once found only in a worker, after a collection had replaced its dataset (--overwrite)."""
+    checkpoint = write_checkpoint(tmp_path / "ckpt", list(BOXES))
+    record = json.loads((checkpoint / "policy.json").read_text()) | change
+    (checkpoint / "policy.json").write_text(json.dumps(record))
+    if weights:
+        (checkpoint / "agent.pt").write_bytes(b"weights")
+    with pytest.raises(ValueError, match=message) as info:
+        if stage == "evaluate":
+            run_evaluate(EvaluateConfig(policy=f"checkpoint:{checkpoint}", sets=BOXES, out=tmp_path / "out"))
+        else:
+            run_collect(CollectConfig(policy=f"checkpoint:{checkpoint}", out=tmp_path / "out",
+                                      env=EnvConfig.from_dict(record["env"])))
+    assert "\n" not in str(info.value) and not (tmp_path / "out").exists()
 
 
 def test_out_holding_another_evaluation_is_refused(baselines, two_sets):

@@ -191,6 +191,15 @@ def test_every_shipped_preset_builds_its_checked_plan(name, tmp_path):
     (dict(pretrain={"out": "elsewhere"}), "preset section 'pretrain' sets 'out', which the pipeline sets itself"),
     (dict(train=PRESET["train"] | {"steps": 0}), "steps for object set '10' is 0"),
     (dict(extra={}), "has the key 'extra'"),
+    # each stage's own checks, before the first step: these once ran the collection and the pretraining first
+    (dict(collect=PRESET["collect"] | {"episodes": 0}), "--episodes=0 is not allowed"),
+    (dict(pretrain=PRESET["pretrain"] | {"learning_rate": 0}), "--learning-rate=0.0 is not allowed"),
+    (dict(train=PRESET["train"] | {"algorithm": "ppo"}), "--algorithm='ppo' is not allowed"),
+    (dict(train=PRESET["train"] | {"options": PRESET["train"]["options"] | {"loop": {"batch_size": 0}}}),
+     "--batch-size=0 is not allowed"),
+    (dict(evaluate=PRESET["evaluate"] | {"heldout": ["teapot"]}), "unknown split or object 'teapot'"),
+    (dict(evaluate=PRESET["evaluate"] | {"seeds": [5000]}), "seed 5000 is not allowed"),
+    (dict(evaluate=PRESET["evaluate"] | {"workers": 0}), "--workers=0 is not allowed"),
 ])
 def test_bad_preset_is_one_line(tmp_path, changes, message):
     with pytest.raises(ValueError) as error:

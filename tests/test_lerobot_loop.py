@@ -148,6 +148,18 @@ def test_a_folder_that_is_no_lerobot_checkpoint_is_refused(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("config", ["not json", "{}", '{"input_features": 3}', '{"input_features": {"a": {}}}'])
+def test_a_checkpoint_whose_config_is_not_lerobots_is_one_line(tmp_path, config):
+    from maniskill_tactile.lerobot_policy import CHECKPOINT_FILES
+
+    for name in CHECKPOINT_FILES:
+        (tmp_path / name).write_text("{}")
+    (tmp_path / "config.json").write_text(config)
+    with pytest.raises(ValueError, match="config.json' is not what lerobot-train writes there") as info:
+        read_checkpoint(str(tmp_path))
+    assert "\n" not in str(info.value)
+
+
 @pytest.mark.parametrize("mode,k", [("V", 12), ("VK", 5), ("B", 12), ("MK+V", 9), ("VK+BK+M", 12)])
 def test_a_tactile_mode_is_read_back_from_its_column_names(mode, k):
     spec = TactileSpec.parse(mode, k)

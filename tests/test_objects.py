@@ -169,6 +169,10 @@ def test_ycb_objects_keep_their_real_size_where_a_resting_pose_is_graspable(ycb_
     ("gso:Nope", "unknown object id 'gso:Nope'"),
     ("/no/such/mesh.obj", "'/no/such/mesh.obj' does not exist"),
     ("teapot", "unknown object id 'teapot'"),
+    *((f"{kind}:{sizes}", f"bad object id '{kind}:{sizes}': expected {count} sizes in metres in \\[0.001, 1\\]")
+      for kind, count, good in (("box", 3, "0.04"), ("cylinder", 2, "0.03"), ("sphere", 1, "0.02"))
+      for bad in ("0", "-0.01", "1e-7", "1.5", "nan", "inf", "-inf", "abc", "")
+      for sizes in {"x".join([bad] + [good] * (count - 1)), "x".join([good] * count + [good])}),
 ])
 def test_bad_object_ids_are_named(object_id, message):
     with pytest.raises(ValueError, match=message):
@@ -221,6 +225,22 @@ def test_objects_cli_validates_paths_and_ids(tmp_path):
         assert result.returncode == 1 and "Traceback" not in result.stdout + result.stderr
         assert result.stdout.splitlines()[0] == f"FAIL {path}: object mesh file '{path}' is flat: its vertices " \
                                                 "lie in a plane, it has no volume"
+
+
+@pytest.mark.parametrize("args, message", [
+    (["validate", "nosuch"], "unknown split or object 'nosuch'; splits: "),
+    (["preview", "train10", "--columns", "0"], "--columns=0 is not allowed; it must be in [1, 50]"),
+    (["preview", "train10", "--columns", "100000"], "--columns=100000 is not allowed"),
+    (["build-splits", "--seed", "-1"], "--seed=-1 is not allowed"),
+    (["build-splits", "--workers", "0"], "--workers=0 is not allowed; it must be >= 1"),
+    (["build-splits", "--source", "nosuch"], "unknown split source 'nosuch'"),
+])
+def test_objects_cli_bad_input_is_one_line_before_any_work(args, message, capsys):
+    from maniskill_tactile.cli.main import main
+
+    assert main(["objects", *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
 
 
 def test_objects_rest_stably_on_the_table(gso_root, monkeypatch):

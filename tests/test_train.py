@@ -153,6 +153,7 @@ def test_image_mode_with_the_object_pose_keeps_it_beside_the_embeddings(tiny_enc
     (["--sac.bc-pretrain-lr", "0"], "--sac.bc-pretrain-lr=0.0 is not allowed; it must be > 0"),
     (["--sac.bc-pretrain-steps", "9", "--demo-episodes", "0"], "--sac.bc-pretrain-steps=9 needs demos kept apart"),
     (["--sac.bc-pretrain-steps", "9", "--demo-share", "0"], "--sac.bc-pretrain-steps=9 needs demos kept apart"),
+    (["--sac.bc-weight", "1", "--demo-episodes", "0"], "--sac.bc-weight=1 clones demos: --demo-episodes=0 must be > 0"),
     *([(["--sim-backend", "physx_cuda"], "--sim-backend=physx_cuda needs a CUDA GPU")]
       if not torch.cuda.is_available() else []),
 ])
@@ -173,10 +174,13 @@ def test_an_encoder_of_another_wrist_camera_is_refused(tiny_encoder, tmp_path, c
     assert not (tmp_path / "run").exists()
 
 
-def test_the_policy_input_refuses_an_env_of_another_wrist_camera_fov(tiny_encoder):
-    env = make_cpu_env(objects=OBJECTS, episode_steps=20, obs_mode="rgb", wrist_camera_fov=60.0)
-    with pytest.raises(ValueError, match="encoder camera field of view 90 degrees does not match the env's "
-                                         "wrist_camera_fov 60"):
+@pytest.mark.parametrize("change,message", [(dict(wrist_camera_size=32),
+                                             "the encoder takes 64x64 images; the env's wrist_camera_size is 32"),
+                                            (dict(wrist_camera_fov=60.0), "the encoder was trained on a 90 degree "
+                                                                          "wrist camera; the env's wrist_camera_fov is 60")])
+def test_the_policy_input_refuses_an_env_of_another_wrist_camera(tiny_encoder, change, message):
+    env = make_cpu_env(objects=OBJECTS, episode_steps=20, obs_mode="rgb", **change)
+    with pytest.raises(ValueError, match=message):
         PolicyInput(env.unwrapped, load_encoder(tiny_encoder))
     env.close()
 

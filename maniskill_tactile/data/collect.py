@@ -29,12 +29,13 @@ import torch
 from tqdm import tqdm
 
 from maniskill_tactile.config import EnvConfig, EnvOptions, check_policy_input, check_seed
+from maniskill_tactile.paths import clear_for_overwrite
 from maniskill_tactile.presets import with_preset
 from maniskill_tactile.processes import next_result
 from maniskill_tactile.policies import load_policy, policy_env_config, policy_loader
 from maniskill_tactile.data.schema import (OBJECT_POSE_KEY, SCHEMA_VERSION, TACTILE_FIELD_KEY, TASK, WRIST_KEY,
                                            features, tactile_key)
-from maniskill_tactile.data.shards import (CONFIG_FILE, EPISODES_FILE, VIDEO_CRF, Episode, ShardWriter, finished_shards,
+from maniskill_tactile.data.shards import (CONFIG_FILE, VIDEO_CRF, Episode, ShardWriter, finished_shards,
                                            journal_path, journaled, load_from_journal, merge_shards, save_to_journal)
 from maniskill_tactile.episodes import episode_plan, run_episode
 from maniskill_tactile.tactile import TactileSpec, TouchState
@@ -228,11 +229,17 @@ def write(cfg: CollectConfig, episodes: mp.Queue, results: mp.Queue):
 def _prepare_output(cfg: CollectConfig) -> list[int]:
     """Create or check OUT; return the episode indices still to collect."""
     config_path = cfg.out / CONFIG_FILE
-    if cfg.out.exists() and cfg.overwrite:
-        shutil.rmtree(cfg.out)
-    if cfg.out.exists() and not cfg.resume:
+    if cfg.overwrite:
+        clear_for_overwrite(cfg.out, config_path.is_file() or (cfg.out / "meta" / CONFIG_FILE).is_file(),
+                            "a dataset or collection of mstactile collect")
+    if cfg.out.is_file():
+        raise ValueError(f"--out={str(cfg.out)!r} is a file, not a folder")
+    if cfg.out.exists() and any(cfg.out.iterdir()) and not cfg.resume:
         raise ValueError(f"output folder {str(cfg.out)!r} exists; pass --resume to continue it or --overwrite to replace it")
     if cfg.resume:
+        if (cfg.out / "meta" / "info.json").is_file():  # its record has moved to meta/ with the merge
+            raise ValueError(f"--resume: {str(cfg.out)!r} is already a finished dataset; collect into a new "
+                             "folder, or pass --overwrite instead of --resume to replace it")
         if not config_path.is_file():
             raise ValueError(f"--resume: {str(cfg.out)!r} holds no collection to resume ({CONFIG_FILE} missing)")
         recorded, requested = json.loads(config_path.read_text()), cfg.record()
@@ -243,9 +250,6 @@ def _prepare_output(cfg: CollectConfig) -> list[int]:
         changed = first_difference(recorded, requested)
         if changed:
             raise ValueError(f"--resume: option {changed!r} differs from the collection in {str(cfg.out)!r}")
-        if (cfg.out / "meta" / "info.json").is_file():
-            have = sum(1 for _ in open(cfg.out / "meta" / EPISODES_FILE))
-            raise ValueError(f"--resume: {str(cfg.out)!r} is already a finished dataset of {have} episodes")
     for folder in ("shards", "journal"):
         (cfg.out / folder).mkdir(parents=True, exist_ok=True)
     config_path.write_text(json.dumps(cfg.record(), indent=1))

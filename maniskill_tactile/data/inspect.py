@@ -15,6 +15,7 @@ import tyro  # noqa: E402
 
 from maniskill_tactile.data.shards import CONFIG_FILE, EPISODES_FILE  # noqa: E402
 from maniskill_tactile.data.peak_forces import peak_force_summary  # noqa: E402
+from maniskill_tactile.data.reading import open_lerobot  # noqa: E402
 from maniskill_tactile.data.schema import SCHEMA_VERSION, TACTILE_FIELD_KEY, TACTILE_FIELD_SHAPE, WRIST_KEY  # noqa: E402
 
 
@@ -32,12 +33,8 @@ class InspectConfig:
 
 
 def load(root: Path):
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    if not (root / "meta" / "info.json").is_file():
-        raise ValueError(f"{str(root)!r} is not a LeRobot dataset (no meta/info.json); "
-                         "an interrupted collection is finished with `mstactile collect --resume`")
-    return LeRobotDataset("mstactile/inspect", root=root)
+    return open_lerobot(root, "mstactile/inspect",
+                        "; an interrupted collection is finished with `mstactile collect --resume`")
 
 
 def schema_version(root: Path) -> int | None:
@@ -78,7 +75,8 @@ def run_inspect(cfg: InspectConfig) -> int:
     if TACTILE_FIELD_KEY in dataset.meta.features:
         _print_peak_forces(peak_force_summary(dataset))
 
-    picks = np.linspace(0, dataset.num_frames - 1, cfg.frames).round().astype(int)
+    # at most every frame once: more picks would draw the same frames again (and take minutes)
+    picks = np.unique(np.linspace(0, dataset.num_frames - 1, min(cfg.frames, dataset.num_frames)).round().astype(int))
     fig, axes = plt.subplots(len(picks), 3, figsize=(11, 2.6 * len(picks)), squeeze=False,
                              gridspec_kw=dict(width_ratios=[1, 2, 2]))
     for row, index in zip(axes, picks):
@@ -94,6 +92,7 @@ def run_inspect(cfg: InspectConfig) -> int:
             row[1 + f].set_xlabel("taxel id", fontsize=8)
     fig.tight_layout()
     out = cfg.out or cfg.dataset / "inspect.png"
+    out = out if out.suffix else out.with_suffix(".png")  # what savefig writes when no format is named
     fig.savefig(out, dpi=90)
     plt.close(fig)
     print(f"wrote {out.resolve()}")

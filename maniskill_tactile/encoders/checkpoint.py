@@ -20,6 +20,7 @@ import torch
 from torch import nn
 
 from maniskill_tactile.encoders.networks import ImageEncoder
+from maniskill_tactile.paths import load_torch_file
 
 ENCODER_FILE, TRAIN_STATE_FILE = "encoder.pt", "train_state.pt"
 
@@ -69,6 +70,17 @@ class FrozenEncoder(nn.Module):
         self.camera_fov: float = encoder.spec["camera_fov"]
         super().train(False)
 
+    def check_camera(self, image_size: int, camera_fov: float, source: str = "the encoder",
+                     names: tuple[str, str] = ("the env's wrist_camera_size", "the env's wrist_camera_fov")) -> None:
+        """Raises a one-line ValueError, naming both values, where a wrist camera of `image_size` px
+        and `camera_fov` degrees is not the one this encoder was trained on. `source` and `names`
+        say how the caller's user names the encoder and the two options."""
+        if image_size != self.image_size:
+            raise ValueError(f"{source} takes {self.image_size}x{self.image_size} images; {names[0]} is {image_size}")
+        if camera_fov != self.camera_fov:
+            raise ValueError(f"{source} was trained on a {self.camera_fov:g} degree wrist camera; "
+                             f"{names[1]} is {camera_fov:g}")
+
     def train(self, mode: bool = True) -> FrozenEncoder:
         """Stays in eval mode whatever `mode` says (a policy's `.train()` must not switch
         LayerNorm/BatchNorm statistics of the frozen encoder)."""
@@ -99,7 +111,10 @@ def load_encoder(path: str | Path, device: str | torch.device = "cpu") -> Frozen
     folder = Path(path)
     if not is_checkpoint(folder):
         raise ValueError(f"{str(folder)!r} is not an encoder checkpoint (no {ENCODER_FILE} in it)")
-    saved = torch.load(folder / ENCODER_FILE, map_location="cpu", weights_only=True)
+    saved = load_torch_file(folder / ENCODER_FILE, "the encoder checkpoint")
+    if not isinstance(saved, dict) or not {"spec", "state_dict"} <= saved.keys():
+        raise ValueError(f"{str(folder / ENCODER_FILE)!r} is not an encoder of `mstactile pretrain` "
+                         "(no spec and state_dict in it)")
     encoder = ImageEncoder(**saved["spec"])
     encoder.load_state_dict(saved["state_dict"])
     return FrozenEncoder(encoder.to(device))

@@ -11,11 +11,13 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import torch
 
 from maniskill_tactile.config import DEFAULT_WRIST_CAMERA_FOV
+from maniskill_tactile.data.reading import open_lerobot
 from maniskill_tactile.data.schema import TACTILE_FIELD_SHAPE, WRIST_KEY
 from maniskill_tactile.rotations import quaternion_to_matrix
 
@@ -138,11 +140,7 @@ def decode_wrist_video(dataset) -> np.ndarray:
 
 def open_dataset(root: Path):
     """LeRobotDataset of a collected dataset, or ValueError naming what is wrong with the folder."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    if not (root / "meta" / "info.json").is_file():
-        raise ValueError(f"{str(root)!r} is not a LeRobot dataset (no meta/info.json)")
-    dataset = LeRobotDataset("mstactile/pretrain", root=root, video_backend="pyav")
+    dataset = open_lerobot(root, "mstactile/pretrain", video_backend="pyav")
     if dataset.num_frames == 0:
         raise ValueError(f"dataset {str(root)!r} is empty (0 frames)")
     if WRIST_KEY not in dataset.meta.features:
@@ -169,12 +167,8 @@ def load_frames(roots: list[Path], episode_offset: int = 0) -> tuple[Frames, lis
     if not roots:
         raise ValueError("no dataset given; pass --data DIR [DIR ...]")
     datasets = [open_dataset(Path(root)) for root in roots]
-    sizes = {str(d.root): wrist_size(d) for d in datasets}
-    if len(set(sizes.values())) > 1:
-        raise ValueError(f"datasets of different wrist sizes mixed: {sizes}")
-    fovs = {str(d.root): wrist_fov(d) for d in datasets}
-    if len(set(fovs.values())) > 1:
-        raise ValueError(f"datasets of different wrist camera fields of view mixed (degrees): {fovs}")
+    same_for_all(datasets, wrist_size, "wrist sizes")
+    camera_fov = same_for_all(datasets, wrist_fov, "wrist camera fields of view (degrees)")
     parts, fingerprints = [], []
     for dataset in datasets:
         table = dataset.hf_dataset.with_format("numpy")[:]
@@ -192,8 +186,16 @@ def load_frames(roots: list[Path], episode_offset: int = 0) -> tuple[Frames, lis
         fingerprints.append(fingerprint(dataset))
     frames = Frames(torch.cat([p.images for p in parts]), *(np.concatenate([getattr(p, f) for p in parts]) for f in
                                                              ("episode", "object_position", "object_rotation", "contact")),
-                    camera_fov=fovs[str(datasets[0].root)])
+                    camera_fov=camera_fov)
     return frames, fingerprints
+
+
+def same_for_all(datasets: list, read: Callable, what: str):
+    """-> `read(dataset)`, the same for every dataset; else a one-line error listing each one's."""
+    values = {str(d.root): read(d) for d in datasets}
+    if len(set(values.values())) > 1:
+        raise ValueError(f"datasets of different {what} mixed: {values}")
+    return next(iter(values.values()))
 
 
 def collection_record(dataset) -> dict | None:

@@ -10,6 +10,7 @@ import torch
 from torch import nn
 
 from maniskill_tactile.config import DEFAULT_WRIST_CAMERA_FOV
+from maniskill_tactile.paths import load_torch_file
 
 ARCHITECTURES = ("conv", "keypoints", "resnet18")
 IMAGENET_MEAN, IMAGENET_STD = (0.485, 0.456, 0.406), (0.229, 0.224, 0.225)
@@ -105,7 +106,9 @@ class ResNet18Encoder(nn.Module):
 
         backbone = resnet18(weights=None)
         if weights is not None:
-            state = torch.load(weights, map_location="cpu", weights_only=True)
+            state = load_torch_file(weights, "--resnet-weights")
+            if not isinstance(state, dict):
+                raise ValueError(f"--resnet-weights={str(weights)!r} holds a {type(state).__name__}, not a state dict")
             state = {k: v for k, v in state.items() if not k.startswith("fc.")}
             missing = [k for k in backbone.load_state_dict(state, strict=False).missing_keys if not k.startswith("fc.")]
             if missing:

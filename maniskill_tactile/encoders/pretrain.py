@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +22,7 @@ from maniskill_tactile.encoders.data import Frames, load_frames
 from maniskill_tactile.encoders.networks import ARCHITECTURES, IMAGENET_MEAN, IMAGENET_STD, ImageEncoder
 from maniskill_tactile.encoders.objectives import OBJECTIVES, build_objectives
 from maniskill_tactile.encoders.report import probe_table, write_images, write_report
+from maniskill_tactile.paths import clear_for_overwrite
 from maniskill_tactile.presets import with_preset
 from maniskill_tactile.records import first_difference
 
@@ -122,12 +122,10 @@ def prepare_out(cfg: PretrainConfig):
         if changed:
             raise ValueError(f"--resume: option {changed!r} differs from the run in {str(out)!r} ({saved[changed]!r})")
         return
-    if out.exists() and any(out.iterdir()):
-        if not cfg.overwrite:
-            raise ValueError(f"--out={str(out)!r} exists and is not empty; use --resume or --overwrite")
-        if not (out / "config.json").is_file():  # never delete a folder we did not write
-            raise ValueError(f"--overwrite: {str(out)!r} is not an encoder checkpoint; refusing to delete it")
-        shutil.rmtree(out)
+    if out.is_dir() and any(out.iterdir()) and not cfg.overwrite:
+        raise ValueError(f"--out={str(out)!r} exists and is not empty; use --resume or --overwrite")
+    if cfg.overwrite:
+        clear_for_overwrite(out, (out / "config.json").is_file(), "an encoder checkpoint")
     out.mkdir(parents=True, exist_ok=True)
 
 

@@ -49,11 +49,16 @@ def _episode_halves(episode: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndar
     return ~in_check, in_check
 
 
-def r2_score(prediction: np.ndarray, target: np.ndarray) -> float:
-    """Mean over output columns of 1 - SSE / SST (sklearn's uniform average)."""
+def r2_per_column(prediction: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """1 - SSE / SST of each output column, SST about the target's own mean."""
     sse = ((prediction - target) ** 2).sum(0)
     sst = ((target - target.mean(0)) ** 2).sum(0) + 1e-12
-    return float(np.mean(1 - sse / sst))
+    return 1 - sse / sst
+
+
+def r2_score(prediction: np.ndarray, target: np.ndarray) -> float:
+    """Mean over output columns of their R^2 (sklearn's uniform average)."""
+    return float(np.mean(r2_per_column(prediction, target)))
 
 
 def probe_scores(train_x: np.ndarray, train: Frames, tests: dict[str, tuple[np.ndarray, Frames]]) -> dict:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -20,6 +19,7 @@ from maniskill_tactile.evaluation.plan import (EpisodeJob, ObjectSet, check_held
                                                object_sets, set_role)
 from maniskill_tactile.evaluation.report import PLOTS, build_results, write_report
 from maniskill_tactile.evaluation.workers import run_jobs
+from maniskill_tactile.paths import clear_for_overwrite
 from maniskill_tactile.policies import policy_env_config, policy_loader, policy_train_objects
 from maniskill_tactile.train.policy import POLICY_FILE
 
@@ -94,11 +94,10 @@ def apply_protocol(cfg: EvaluateConfig) -> EvaluateConfig:
     return dataclasses.replace(cfg, **{k: tuple(v) if isinstance(v, list) else v for k, v in preset.items()})
 
 
-def _env_config(cfg: EvaluateConfig, objects: list[str]) -> EnvConfig:
+def _env_config(cfg: EvaluateConfig, objects: list[str], trained: EnvConfig | None) -> EnvConfig:
     default = EnvConfig()
     if cfg.env.objects != default.objects:
         raise ValueError(f"--objects={list(cfg.env.objects)} is not allowed for evaluate; name the objects with --sets")
-    trained = policy_env_config(cfg.policy)
     if trained is None:
         return cfg.env.replace(objects=tuple(objects))
     given, defaults = cfg.env.to_dict(), default.to_dict()
@@ -122,19 +121,27 @@ def _check_out(out: Path, record: dict, overwrite: bool) -> None:
                          "pass --overwrite to replace it or give another --out")
 
 
-def prepare(cfg: EvaluateConfig) -> Evaluation:
-    """Check every option (the held-out refusal before any policy is loaded); writes nothing."""
+def check_options(cfg: EvaluateConfig, train_objects: tuple[str, ...] | None,
+                  trained: EnvConfig | None) -> tuple[EvaluateConfig, list[ObjectSet], EnvConfig]:
+    """Every option's value for a policy trained on `train_objects` in `trained` (None: a policy
+    that was not trained), without reading the policy: -> (the config with its protocol applied,
+    its object sets, the env). `mstactile experiment4` checks its evaluations before training."""
     for name in ("episodes_per_object", "workers"):
         if getattr(cfg, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')}={getattr(cfg, name)} is not allowed; it must be >= 1")
     if cfg.videos < 0:
         raise ValueError(f"--videos={cfg.videos} is not allowed; it must be >= 0")
     cfg = apply_protocol(cfg)
-    train_objects = policy_train_objects(cfg.policy)
     sets = object_sets(tuple(cfg.sets), train_objects)
     check_held_out(sets, train_objects)
     check_seeds(tuple(cfg.seeds), cfg.episodes_per_object, sets)
-    env = _env_config(cfg, list(dict.fromkeys(o for s in sets for o in s.objects)))
+    return cfg, sets, _env_config(cfg, list(dict.fromkeys(o for s in sets for o in s.objects)), trained)
+
+
+def prepare(cfg: EvaluateConfig) -> Evaluation:
+    """Check every option (the held-out refusal before any policy is loaded); writes nothing."""
+    train_objects = policy_train_objects(cfg.policy)
+    cfg, sets, env = check_options(cfg, train_objects, policy_env_config(cfg.policy))
     policy_loader(cfg.policy)
     out = cfg.out if cfg.out is not None else Path("eval/results") / policy_name(cfg.policy)
     evaluation = Evaluation(cfg, [(s, set_role(s, train_objects)) for s in sets], env,
@@ -158,8 +165,8 @@ def read_journal(path: Path) -> dict[tuple, dict]:
 def run_evaluate(cfg: EvaluateConfig) -> int:
     evaluation = prepare(cfg)
     cfg, out = evaluation.cfg, evaluation.out
-    if cfg.overwrite and out.exists():
-        shutil.rmtree(out)
+    if cfg.overwrite:
+        clear_for_overwrite(out, (out / RECORD_FILE).is_file(), "an evaluation")
     out.mkdir(parents=True, exist_ok=True)
     (out / RECORD_FILE).write_text(json.dumps(evaluation.record(), indent=1) + "\n")
     journal = out / JOURNAL_FILE

@@ -13,7 +13,7 @@ import sapien
 import trimesh
 import tyro
 
-from maniskill_tactile.config import DEFAULT_MAX_HULLS, DEFAULT_MAX_VISUAL_FACES
+from maniskill_tactile.config import DEFAULT_MAX_HULLS, DEFAULT_MAX_VISUAL_FACES, check_seed
 from maniskill_tactile.objects.geometry import object_geometry
 from maniskill_tactile.objects.hulls import with_hull_budget
 from maniskill_tactile.objects.sources import resolve_object
@@ -51,6 +51,9 @@ class ValidateSplit:
     every object resolves, loads in PhysX and passes the graspability filter."""
 
     split: SplitOrObject
+
+
+MAX_PREVIEW_COLUMNS = 50  # 192 px tiles: a sheet of up to 9600 px a row
 
 
 @dataclass
@@ -125,6 +128,8 @@ def run_validate(cfg: ValidateSplit) -> int:
         summary = (f"{split.name}: {len(split.objects)} objects from {split.source}, "
                    f"disjoint from {', '.join(split.disjoint_from) or '-'}")
     else:
+        if not any(mark in cfg.split for mark in ":./"):  # neither an object id nor a path: bad input
+            raise ValueError(f"unknown split or object {cfg.split!r}; splits: {', '.join(split_names())}")
         problems, summary = _object_problems(cfg.split), f"{cfg.split}: one object"
     for problem in problems:
         print(f"FAIL {problem}")
@@ -138,6 +143,8 @@ def run_preview(cfg: PreviewSplit) -> int:
     import maniskill_tactile.envs  # noqa: F401
     from mani_skill.utils import sapien_utils
 
+    if not 1 <= cfg.columns <= MAX_PREVIEW_COLUMNS:
+        raise ValueError(f"--columns={cfg.columns} is not allowed; it must be in [1, {MAX_PREVIEW_COLUMNS}]")
     split = load_split(cfg.split)
     camera = dict(render_camera=dict(pose=sapien_utils.look_at([0.13, 0.13, 0.14], [0.0, 0.0, 0.02]),
                                      width=192, height=192))
@@ -177,6 +184,9 @@ def measure(object_id: str) -> dict:
 
 
 def run_build_splits(cfg: BuildSplits) -> int:
+    check_seed(cfg.seed)  # before the minutes of measuring
+    if cfg.workers < 1:
+        raise ValueError(f"--workers={cfg.workers} is not allowed; it must be >= 1")
     candidates = source_candidates(cfg.source)
     start = time.perf_counter()
     with mp.get_context("forkserver").Pool(cfg.workers) as pool:

@@ -215,13 +215,19 @@ def _mesh_file(object_id: str, path: Path) -> ObjectSpec:
                                      DEFAULT_DENSITY, "mesh", "user-provided", PRIMITIVE_COLOR))
 
 
+# A tabletop object's sizes; below a millimetre trimesh's merging tolerances break the mesh.
+PRIMITIVE_SIZE_RANGE_M = (0.001, 1.0)
+
+
 def _parse_sizes(object_id: str, text: str, count: int) -> list[float]:
     try:
         sizes = [float(v) for v in text.split("x")]
     except ValueError:
         sizes = []
-    if len(sizes) != count or min(sizes) <= 0:
-        raise ValueError(f"bad object id {object_id!r}: expected {count} positive sizes in metres joined by 'x'")
+    low, high = PRIMITIVE_SIZE_RANGE_M
+    if len(sizes) != count or not all(low <= size <= high for size in sizes):  # also refuses nan
+        raise ValueError(f"bad object id {object_id!r}: expected {count} sizes in metres in [{low:g}, {high:g}] "
+                         "joined by 'x'")
     return sizes
 
 

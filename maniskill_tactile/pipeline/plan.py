@@ -21,12 +21,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from maniskill_tactile.data.collect import CollectConfig
+from maniskill_tactile.data.collect import validate as check_collection
 from maniskill_tactile.devices import resolve_device
 from maniskill_tactile.encoders.pretrain import PretrainConfig
+from maniskill_tactile.encoders.pretrain import validate as check_pretraining
 from maniskill_tactile.evaluation import EvaluateConfig
+from maniskill_tactile.evaluation.run import check_options as check_evaluation
 from maniskill_tactile.objects.splits import expand_objects
 from maniskill_tactile.presets import apply_preset
 from maniskill_tactile.train.stage import POLICY_FOLDER, TrainConfig
+from maniskill_tactile.train.stage import check_options as check_training
 
 PIPELINES_DIR = Path(__file__).resolve().parents[2] / "eval" / "pipelines"
 SECTIONS = ("description", "env", "collect", "collect_heldout", "pretrain", "train", "evaluate")
@@ -103,7 +107,19 @@ def build_plan(preset: dict, out: Path, device: str, progress: bool) -> Plan:
                             preset["pretrain"], "preset section 'pretrain'")
     runs = _runs(preset["train"], preset["evaluate"], shared_env, out, pretrain.out, device, progress)
     _check_held_out(runs, collections["train"])
+    _check_every_step(collections, pretrain, runs)
     return Plan(collections, pretrain, runs, cpus_per_run=runs[0].train.num_envs)
+
+
+def _check_every_step(collections: dict[str, CollectConfig], pretrain: PretrainConfig, runs) -> None:
+    """Each stage's own checks of its option values, before the first step runs (the files a step
+    reads, the encoder and the policies, do not exist yet)."""
+    for cfg in collections.values():
+        check_collection(cfg)
+    check_pretraining(pretrain)
+    for run in runs:
+        check_training(run.train)
+        check_evaluation(run.evaluate, run.train.env.object_ids, run.train.env)
 
 
 def _collection(section: dict, shared_env: dict, out: Path, where: str) -> CollectConfig:

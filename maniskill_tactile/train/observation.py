@@ -46,12 +46,8 @@ class PolicyInput:
         if encoder is not None and base.obs_mode != "rgb":
             raise ValueError(f"obs_mode={base.obs_mode!r} does not fit the policy input: "
                              "an image encoder needs obs_mode='rgb'")
-        if encoder is not None and encoder.image_size != base.config.wrist_camera_size:
-            raise ValueError(f"encoder image size {encoder.image_size} does not match the env's "
-                             f"wrist_camera_size {base.config.wrist_camera_size}")
-        if encoder is not None and encoder.camera_fov != base.config.wrist_camera_fov:
-            raise ValueError(f"encoder camera field of view {encoder.camera_fov:g} degrees does not match the env's "
-                             f"wrist_camera_fov {base.config.wrist_camera_fov:g}")
+        if encoder is not None:
+            encoder.check_camera(base.config.wrist_camera_size, base.config.wrist_camera_fov)
         self.base, self.encoder, self.object_pose = base, encoder, object_pose
         self.size = policy_input_size(base, encoder.embedding_dim if encoder is not None else None, object_pose)
         self._embeddings: torch.Tensor | None = None  # (N, F, E)

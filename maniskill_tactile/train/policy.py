@@ -19,6 +19,7 @@ import torch
 
 from maniskill_tactile.config import EnvConfig, check_policy_input
 from maniskill_tactile.train.mpo import MPOAgent, MPOConfig
+from maniskill_tactile.paths import load_torch_file
 from maniskill_tactile.train.observation import PolicyInput
 from maniskill_tactile.train.sac import SACAgent, SACConfig
 
@@ -64,12 +65,33 @@ class TrainedPolicy:
         return self.low + (action + 1) * 0.5 * (self.high - self.low)
 
 
+def check_policy_folder(folder: str | Path) -> dict:
+    """The policy.json of a trained policy's folder, checked as far as it can be without an env:
+    its weights file, algorithm, sizes and encoder folder (a worker would fail on them later,
+    after a collection or evaluation has started). ValueError naming what is wrong."""
+    from maniskill_tactile.encoders.checkpoint import is_checkpoint
+    from maniskill_tactile.policies import checkpoint_record
+
+    folder = Path(folder)
+    record = checkpoint_record(str(folder))
+    where = f"the trained policy {str(folder)!r}"
+    if not (folder / WEIGHTS_FILE).is_file():
+        raise ValueError(f"{where} has no {WEIGHTS_FILE} (its weights) beside its {POLICY_FILE}")
+    if record["algorithm"] not in ALGORITHMS:
+        raise ValueError(f"{where}: algorithm {record['algorithm']!r} is not one of {', '.join(ALGORITHMS)}")
+    missing = [key for key in ("agent", "obs_dim", "action_low", "action_high", "encoder") if key not in record]
+    if missing:
+        raise ValueError(f"{where}: its {POLICY_FILE} lacks the key {missing[0]!r}")
+    if record["encoder"] and not is_checkpoint(Path(record["encoder"])):
+        raise ValueError(f"{where} reads its images through the encoder {record['encoder']!r}, "
+                         "which is no encoder checkpoint (moved or deleted?)")
+    return record
+
+
 def load_trained_policy(folder: str | Path, env) -> TrainedPolicy:
     """The policy in `folder`, acting in `env` (the ManiSkill env, whose options must match its training's)."""
     folder = Path(folder)
-    if not (folder / POLICY_FILE).is_file() or not (folder / WEIGHTS_FILE).is_file():
-        raise ValueError(f"{str(folder)!r} is not a trained policy (no {POLICY_FILE} and {WEIGHTS_FILE})")
-    record = json.loads((folder / POLICY_FILE).read_text())
+    record = check_policy_folder(folder)
     check_policy_input(record["env"], env.config, f"the policy in {str(folder)!r}")
     encoder = None
     if record["encoder"]:
@@ -78,6 +100,6 @@ def load_trained_policy(folder: str | Path, env) -> TrainedPolicy:
         encoder = load_encoder(record["encoder"], device=env.device)
     low, high = np.asarray(record["action_low"], np.float32), np.asarray(record["action_high"], np.float32)
     agent = build_agent(record["algorithm"], record["obs_dim"], len(low), record["agent"])
-    agent.load_state_dict(torch.load(folder / WEIGHTS_FILE, weights_only=False))
+    agent.load_state_dict(load_torch_file(folder / WEIGHTS_FILE, "the trained policy's weights", weights_only=False))
     object_pose = record.get("object_pose_input", False)  # policies saved before the option have no pose
     return TrainedPolicy(env, agent, encoder, object_pose, low, high)

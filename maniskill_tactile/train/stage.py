@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated
@@ -21,6 +20,7 @@ import tyro
 
 from maniskill_tactile.config import EnvConfig, EnvOptions, check_all
 from maniskill_tactile.devices import resolve_device
+from maniskill_tactile.paths import clear_for_overwrite
 from maniskill_tactile.presets import with_preset
 from maniskill_tactile.records import first_difference
 from maniskill_tactile.train.envs import check_sim_backend
@@ -91,8 +91,22 @@ class TrainConfig:
 def resolve(cfg: TrainConfig) -> TrainConfig:
     """The config with its preset applied, checked."""
     cfg = with_preset(cfg, PRESETS)
-    check_all(cfg)  # the preset's values too
+    check_options(cfg)
     cfg.loop.device = str(resolve_device(cfg.loop.device))  # "auto" named for the agent and the record
+    if cfg.encoder is not None:
+        from maniskill_tactile.encoders import load_encoder
+
+        # A folder that is no encoder, or one of another wrist camera, is refused before any env starts.
+        load_encoder(cfg.encoder).check_camera(cfg.env.wrist_camera_size, cfg.env.wrist_camera_fov,
+                                               f"--encoder {str(cfg.encoder)!r}",
+                                               ("--wrist-camera-size", "--wrist-camera-fov"))
+    return cfg
+
+
+def check_options(cfg: TrainConfig) -> None:
+    """Every option's value, without the files it names (an encoder that may not exist yet:
+    `mstactile experiment4` checks its runs before their encoder is pretrained)."""
+    check_all(cfg)  # the preset's values too
     if cfg.algorithm not in ALGORITHMS:
         raise ValueError(f"--algorithm={cfg.algorithm!r} is not allowed; allowed: {', '.join(ALGORITHMS)}")
     for name in ("num_envs", "replay_capacity"):
@@ -105,27 +119,19 @@ def resolve(cfg: TrainConfig) -> TrainConfig:
     if cfg.algorithm == "sac" and cfg.sac.bc_pretrain_steps and not (cfg.demo_episodes and cfg.loop.demo_share):
         raise ValueError(f"--sac.bc-pretrain-steps={cfg.sac.bc_pretrain_steps} needs demos kept apart: "
                          f"--demo-episodes={cfg.demo_episodes} and --demo-share={cfg.loop.demo_share} must be > 0")
+    if cfg.algorithm == "sac" and cfg.sac.bc_weight and not cfg.demo_episodes:
+        raise ValueError(f"--sac.bc-weight={cfg.sac.bc_weight:g} clones demos: --demo-episodes={cfg.demo_episodes} "
+                         "must be > 0")
     if cfg.object_pose_input and cfg.encoder is None:
         raise ValueError("--object-pose-input is for image mode (with --encoder); state mode always has the pose")
     if cfg.loop.resume and cfg.overwrite:
         raise ValueError("--resume and --overwrite exclude each other")
-    if cfg.encoder is not None:
-        from maniskill_tactile.encoders import load_encoder
-
-        encoder = load_encoder(cfg.encoder)  # a folder that is no encoder is refused here
-        if encoder.image_size != cfg.env.wrist_camera_size:
-            raise ValueError(f"--encoder {str(cfg.encoder)!r} takes {encoder.image_size}x{encoder.image_size} images; "
-                             f"--wrist-camera-size is {cfg.env.wrist_camera_size}")
-        if encoder.camera_fov != cfg.env.wrist_camera_fov:
-            raise ValueError(f"--encoder {str(cfg.encoder)!r} was trained on a {encoder.camera_fov:g} degree wrist camera; "
-                             f"--wrist-camera-fov is {cfg.env.wrist_camera_fov:g}")
-    return cfg
 
 
 def prepare_out(cfg: TrainConfig):
     run_file = cfg.out / RUN_FILE
-    if cfg.overwrite and cfg.out.exists():
-        shutil.rmtree(cfg.out)
+    if cfg.overwrite:
+        clear_for_overwrite(cfg.out, run_file.is_file(), "a training run (no run.json)")
     if cfg.loop.resume:
         if not run_file.is_file():
             raise ValueError(f"--resume: {str(cfg.out)!r} holds no training run ({RUN_FILE} missing)")
