@@ -20,10 +20,11 @@ def run(*args: str) -> subprocess.CompletedProcess:
                           env={**os.environ, "HF_HUB_OFFLINE": "1"})
 
 
-@pytest.mark.parametrize("args", [["--help"], ["rollout", "--help"]])
+@pytest.mark.parametrize("args", [["--help"], ["rollout", "--help"], ["objects", "--help"]])
 def test_help(args):
     result = run(*args)
     assert result.returncode == 0 and "usage: mstactile" in result.stdout
+    assert "Union" not in result.stdout  # a group's own description, not typing.Union's docstring
 
 
 def test_rollout_writes_videos_and_tactile_plot(tmp_path):

@@ -259,10 +259,19 @@ def test_inspect_refuses_a_folder_that_is_no_dataset(tmp_path):
     assert result.returncode == 2 and "is not a LeRobot dataset" in result.stderr
 
 
-@pytest.mark.parametrize("info", ["{}", '{"codebase_version": "v3.0"}', "not json", '{"features": 3}'])
-def test_inspect_refuses_a_dataset_whose_metadata_lerobot_cannot_read(tmp_path, info):
+@pytest.mark.parametrize("info, data, message", [
+    ("{}", True, "is not a readable LeRobot dataset"),
+    ('{"codebase_version": "v3.0"}', True, "is not a readable LeRobot dataset"),
+    ("not json", True, "is not a readable LeRobot dataset"),
+    ('{"features": 3}', True, "is not a readable LeRobot dataset"),
+    ("{}", False, "has LeRobot metadata but no data files"),  # LeRobot would look for them on the Hub
+])
+def test_inspect_refuses_a_dataset_lerobot_cannot_read(tmp_path, info, data, message):
     (tmp_path / "meta").mkdir()
     (tmp_path / "meta" / "info.json").write_text(info)
+    if data:
+        (tmp_path / "data" / "chunk-000").mkdir(parents=True)
+        (tmp_path / "data" / "chunk-000" / "file-000.parquet").write_bytes(b"")
     result = mstactile("inspect", str(tmp_path))
-    assert result.returncode == 2 and "is not a readable LeRobot dataset" in result.stderr, result.stderr
+    assert result.returncode == 2 and message in result.stderr, result.stderr
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr

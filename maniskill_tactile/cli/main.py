@@ -36,6 +36,11 @@ STAGES: dict[str, tuple[type, Callable]] = {
 }
 
 
+# what a group of subcommands says in `mstactile --help` (else tyro shows typing.Union's docstring)
+GROUPS = {"objects": "The object library: list a split's objects, validate objects or a split, draw a split's "
+                     "contact sheet, build the splits from a source."}
+
+
 def _subcommands(stages: dict[str, tuple[type, Callable]]):
     """The tyro type of the command line: a union of subcommands, groups as nested unions."""
     options, groups = [], {}
@@ -46,7 +51,7 @@ def _subcommands(stages: dict[str, tuple[type, Callable]]):
         else:
             options.append(Annotated[config, tyro.conf.subcommand(name)])
     for group, commands in groups.items():
-        options.append(Annotated[_subcommands(commands), tyro.conf.subcommand(group)])
+        options.append(Annotated[_subcommands(commands), tyro.conf.subcommand(group, description=GROUPS[group])])
     return Union[tuple(options)]
 
 

@@ -12,6 +12,8 @@ def open_lerobot(root: Path, repo_id: str, hint: str = "", **options):
 
     if not (root / "meta" / "info.json").is_file():
         raise ValueError(f"{str(root)!r} is not a LeRobot dataset (no meta/info.json){hint}")
+    if not any((root / "data").glob("**/*.parquet")):  # LeRobot would try to download them from the Hub
+        raise ValueError(f"{str(root)!r} has LeRobot metadata but no data files (data/**/*.parquet)")
     try:
         return LeRobotDataset(repo_id, root=root, **options)
     except (KeyError, TypeError, AttributeError, IndexError, ValueError, FileNotFoundError) as error:

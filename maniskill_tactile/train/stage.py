@@ -170,7 +170,9 @@ def run_train(cfg: TrainConfig) -> int:
 
         def fill_demo(buffer):
             result = fill_demonstrations(envs, buffer, cfg.demo_episodes, seed=cfg.loop.seed + 10**6)
-            print(f"demo injection: {result['demo_episodes']} scripted episodes, success "
+            rounded = (f" (--demo-episodes {cfg.demo_episodes}, rounded up to whole rounds of the {cfg.num_envs} envs)"
+                       if result["demo_episodes"] != cfg.demo_episodes else "")
+            print(f"demo injection: {result['demo_episodes']} scripted episodes{rounded}, success "
                   f"{result['demo_success_rate']:.0%}, {len(buffer)} transitions")
 
         def write_policy(env_steps: int, run_dir: Path):
