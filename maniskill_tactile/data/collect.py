@@ -82,7 +82,7 @@ class CollectConfig:
     resume: bool = False
     """continue an interrupted collection in OUT to the requested episode count"""
     overwrite: bool = False
-    """delete OUT first"""
+    """delete OUT first: a dataset or collection of `mstactile collect` (any other folder is refused)"""
 
     def record(self) -> dict:
         """What defines the dataset's content (resume must match it; episodes may grow)."""

@@ -82,7 +82,7 @@ class PretrainConfig:
     resume: bool = False
     """continue the run in OUT from its last checkpoint to --steps"""
     overwrite: bool = False
-    """delete OUT first"""
+    """delete OUT first: an encoder checkpoint (any other folder is refused)"""
 
     def objective_weights(self) -> dict[str, float]:
         return {name: getattr(self, f"{name}_weight") for name in OBJECTIVES}

@@ -71,7 +71,7 @@ class TrainConfig:
     mpo: MPOConfig = field(default_factory=MPOConfig)
     """MPO's options (with --algorithm mpo)"""
     overwrite: bool = False
-    """delete OUT first"""
+    """delete OUT first: a training run (any other folder is refused)"""
 
     @property
     def agent_config(self):
