@@ -47,6 +47,12 @@ def _share_barrier(barrier):
     _start_together = barrier
 
 
+def _wait_for_the_others(step: int) -> None:
+    """At the first timed step, in a process of a multi-process row: wait until all are there."""
+    if step == WARMUP and _start_together is not None:
+        _start_together.wait()
+
+
 def _ours(objects: str, obs_mode: str, tactile: str, size: int) -> float:
     from maniskill_tactile.cpu_env import configure_env_process, make_cpu_env
 
@@ -62,8 +68,7 @@ def timed_scripted_steps(env) -> float:
 
     base, policy, timed, done, seed = env.unwrapped, None, 0.0, True, 0
     for i in range(WARMUP + STEPS):
-        if i == WARMUP and _start_together is not None:
-            _start_together.wait()
+        _wait_for_the_others(i)
         if done:
             env.reset(seed=seed)
             seed += 1
@@ -89,8 +94,7 @@ def _stock(size: int) -> float:
     env.reset(seed=0)
     timed = 0.0
     for i in range(WARMUP + STEPS):
-        if i == WARMUP and _start_together is not None:
-            _start_together.wait()
+        _wait_for_the_others(i)
         action = torch.as_tensor(env.action_space.sample())
         start = time.perf_counter()
         _, _, terminated, truncated, _ = env.step(action)

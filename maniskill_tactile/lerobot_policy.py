@@ -104,7 +104,7 @@ def read_json(path: Path, where: str, read: Callable[[Any], T]) -> T:
     one-line ValueError naming the file (a hand-edited or truncated checkpoint)."""
     try:
         return read(json.loads(path.read_text()))
-    except (json.JSONDecodeError, KeyError, TypeError, AttributeError, ValueError) as error:
+    except (KeyError, TypeError, AttributeError, ValueError) as error:  # ValueError: JSONDecodeError too
         raise ValueError(f"{where}: {str(path)!r} is not what lerobot-train writes there "
                          f"({type(error).__name__}: {error})") from None
 

@@ -18,8 +18,8 @@ import numpy as np
 import torch
 
 from maniskill_tactile.config import EnvConfig, check_policy_input
-from maniskill_tactile.train.mpo import MPOAgent, MPOConfig
 from maniskill_tactile.paths import load_torch_file
+from maniskill_tactile.train.mpo import MPOAgent, MPOConfig
 from maniskill_tactile.train.observation import PolicyInput
 from maniskill_tactile.train.sac import SACAgent, SACConfig
 

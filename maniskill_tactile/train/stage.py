@@ -131,7 +131,7 @@ def check_options(cfg: TrainConfig) -> None:
 def prepare_out(cfg: TrainConfig):
     run_file = cfg.out / RUN_FILE
     if cfg.overwrite:
-        clear_for_overwrite(cfg.out, run_file.is_file(), "a training run (no run.json)")
+        clear_for_overwrite(cfg.out, run_file.is_file(), f"a training run (no {RUN_FILE})")
     if cfg.loop.resume:
         if not run_file.is_file():
             raise ValueError(f"--resume: {str(cfg.out)!r} holds no training run ({RUN_FILE} missing)")
