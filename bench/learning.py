@@ -48,7 +48,9 @@ IMAGE_RUNS = {"image_sac_demos_bc100": [*AGENT, *bc(100, demo_episodes=200)],
               "image_pose_sac_demos_bc100": [*AGENT, *bc(100, demo_episodes=200), "--object-pose-input"],
               "image_sac_demos_bc100_pretrain": [*AGENT, *bc(100, demo_episodes=200), *PRETRAIN],
               "image_pose_sac_demos_bc100_pretrain": [*AGENT, *bc(100, demo_episodes=200), "--object-pose-input",
-                                                      *PRETRAIN]}
+                                                      *PRETRAIN],
+              # the embedding alone with the state runs' 600 demos
+              "image_sac_demos600_bc100_pretrain": [*AGENT, *bc(100), *PRETRAIN]}
 BASELINE = "scripted:0.043"  # the pretraining data's policy (encoders/README.md)
 
 

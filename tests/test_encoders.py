@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -16,11 +17,13 @@ from maniskill_tactile.encoders.augment import Augmentation
 from maniskill_tactile.encoders.checkpoint import save_encoder
 from maniskill_tactile.encoders.data import contact_state, load_frames, object_pose, relative_pose
 from maniskill_tactile.encoders.networks import ImageEncoder
+from maniskill_tactile.objects.splits import load_split
 from maniskill_tactile.presets import with_preset
 
 MSTACTILE = str(Path(sys.executable).with_name("mstactile"))
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1"}
 TINY_OBJECTS = ["box:0.04x0.04x0.05", "cylinder:0.022x0.09"]
+HELD_OUT_OBJECT = "box:0.03x0.06x0.04"
 
 
 def collect(out: Path, objects: list[str], episodes: int, steps: int, seed: int = 0) -> Path:
@@ -36,15 +39,21 @@ def tiny(tmp_path_factory) -> Path:
     return collect(tmp_path_factory.mktemp("tiny") / "ds", TINY_OBJECTS, episodes=4, steps=40)
 
 
+@pytest.fixture(scope="module")
+def heldout(tmp_path_factory) -> Path:
+    """Episodes of an object that `tiny` lacks."""
+    return collect(tmp_path_factory.mktemp("heldout") / "ds", [HELD_OUT_OBJECT], episodes=2, steps=40, seed=100)
+
+
 def tiny_config(data: Path, out: Path, **changes) -> PretrainConfig:
-    options = dict(data=(data,), heldout_data=(data,), out=out, steps=4, batch_size=16, save_every=2, eval_every=2,
+    options = dict(data=(data,), out=out, steps=4, batch_size=16, save_every=2, eval_every=2,
                    validation_fraction=0.25, reconstruction_weight=1.0, contrastive_weight=1.0, state_weight=1.0,
                    contact_weight=1.0, device="cpu")  # every objective, so each is exercised
     return PretrainConfig(**{**options, **changes})
 
 
-def test_pretrain_save_reload_frozen(tiny, tmp_path):
-    assert run_pretrain(tiny_config(tiny, tmp_path / "ck")) == 0
+def test_pretrain_save_reload_frozen(tiny, heldout, tmp_path):
+    assert run_pretrain(tiny_config(tiny, tmp_path / "ck", heldout_data=(heldout,))) == 0
     for name in ("encoder.pt", "train_state.pt", "config.json", "metrics.json", "report.md", "reconstructions.png"):
         assert (tmp_path / "ck" / name).is_file(), name
     datasets = json.loads((tmp_path / "ck" / "datasets.json").read_text())
@@ -92,6 +101,27 @@ def test_bad_options_raise_one_line(tiny, tmp_path, changes, message):
     with pytest.raises(ValueError, match=message) as error:
         run_pretrain(tiny_config(tiny, tmp_path / "ck", **changes))
     assert "\n" not in str(error.value)
+
+
+def test_heldout_data_must_be_new_to_the_encoder(tiny, heldout, tmp_path, monkeypatch):
+    monkeypatch.chdir(tiny.parent)
+    for same in (tiny, Path(tiny.name), tiny / "meta" / ".."):
+        with pytest.raises(ValueError, match=re.escape(f"--heldout-data '{same}' is also in --data; held-out")):
+            run_pretrain(tiny_config(tiny, tmp_path / "ck", heldout_data=(heldout, same)))
+    split_object = load_split("train10").objects[0]
+    cases = [  # (training data, held-out data, the objects named)
+        (tiny, with_collection_env(tiny, tmp_path / "copy"), sorted(TINY_OBJECTS)),
+        (tiny, with_collection_env(heldout, tmp_path / "mixed", objects=[HELD_OUT_OBJECT, TINY_OBJECTS[1]]),
+         [TINY_OBJECTS[1]]),
+        (with_collection_env(tiny, tmp_path / "split", objects=["train10"]),  # a split name is expanded
+         with_collection_env(heldout, tmp_path / "one", objects=[split_object]), [split_object]),
+    ]
+    for data, held_out, shared in cases:
+        with pytest.raises(ValueError, match=re.escape(f"--heldout-data shares {len(shared)} object(s) with --data: "
+                                                       f"{', '.join(shared)}; ")) as error:
+            run_pretrain(tiny_config(data, tmp_path / "ck", heldout_data=(held_out,)))
+        assert "\n" not in str(error.value)
+    assert not (tmp_path / "ck").exists()
 
 
 def test_bad_folders_raise_one_line(tiny, tmp_path):

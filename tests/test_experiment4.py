@@ -187,7 +187,10 @@ def test_every_shipped_preset_builds_its_checked_plan(name, tmp_path):
 
 
 @pytest.mark.parametrize("changes, message", [
-    (dict(evaluate=PRESET["evaluate"] | {"heldout": [SETS["10"][0]]}), "heldout shares 1 object(s)"),
+    (dict(evaluate=PRESET["evaluate"] | {"heldout": [SETS["10"][0]]}),
+     "'evaluate': heldout shares 1 object(s) with the training or pretraining objects: box:0.04x0.04x0.05"),
+    (dict(collect_heldout=PRESET["collect"] | {"env": {"objects": [HELD_OUT[0], SETS["10"][1]]}}),
+     "'collect_heldout': heldout shares 1 object(s) with the pretraining objects: cylinder:0.022x0.09"),
     (dict(pretrain={"out": "elsewhere"}), "preset section 'pretrain' sets 'out', which the pipeline sets itself"),
     (dict(train=PRESET["train"] | {"steps": 0}), "steps for object set '10' is 0"),
     (dict(extra={}), "has the key 'extra'"),

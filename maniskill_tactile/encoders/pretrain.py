@@ -22,6 +22,7 @@ from maniskill_tactile.encoders.data import Frames, load_frames
 from maniskill_tactile.encoders.networks import ARCHITECTURES, IMAGENET_MEAN, IMAGENET_STD, ImageEncoder
 from maniskill_tactile.encoders.objectives import OBJECTIVES, build_objectives
 from maniskill_tactile.encoders.report import probe_table, write_images, write_report
+from maniskill_tactile.objects.splits import expand_objects
 from maniskill_tactile.paths import clear_for_overwrite
 from maniskill_tactile.presets import with_preset
 from maniskill_tactile.records import first_difference
@@ -109,6 +110,32 @@ def validate(cfg: PretrainConfig):
         raise ValueError(f"--resnet-weights={str(cfg.resnet_weights)!r} needs --architecture resnet18 and an existing file")
     if cfg.resume and cfg.overwrite:
         raise ValueError("--resume and --overwrite exclude each other")
+    trained_on = {Path(d).resolve() for d in cfg.data}
+    for path in cfg.heldout_data:
+        if Path(path).resolve() in trained_on:
+            raise ValueError(f"--heldout-data {str(path)!r} is also in --data; held-out datasets must be ones "
+                             f"the encoder does not train on")
+
+
+def check_heldout(frames: Frames, train_prints: list[dict], heldout: Frames, heldout_prints: list[dict]) -> None:
+    """Held-out datasets must show the training's camera and none of its objects (by their
+    collection records; a dataset without one is not checked for objects)."""
+    if heldout.image_size != frames.image_size:
+        raise ValueError(f"--heldout-data wrist images are {heldout.image_size} px, --data's {frames.image_size} px")
+    if heldout.camera_fov != frames.camera_fov:
+        raise ValueError(f"--heldout-data wrist camera field of view is {heldout.camera_fov} degrees, "
+                         f"--data's {frames.camera_fov}")
+    trained = set(recorded_objects(train_prints))
+    shared = sorted({o for o in recorded_objects(heldout_prints) if o in trained})
+    if shared:
+        raise ValueError(f"--heldout-data shares {len(shared)} object(s) with --data: {', '.join(shared[:5])}; "
+                         f"held-out datasets must be of other objects")
+
+
+def recorded_objects(prints: list[dict]) -> list[str]:
+    """The object ids the datasets' `mstactile collect` records name (split names expanded)."""
+    records = [p["collection"] for p in prints if p["collection"]]
+    return expand_objects([o for record in records for o in record.get("env", {}).get("objects", [])])
 
 
 def prepare_out(cfg: PretrainConfig):
@@ -214,11 +241,8 @@ def run_pretrain(cfg: PretrainConfig) -> int:
     device = resolve_device(cfg.device)
     frames, train_prints = load_frames(list(cfg.data))
     heldout, heldout_prints = load_frames(list(cfg.heldout_data)) if cfg.heldout_data else (None, [])
-    if heldout is not None and heldout.image_size != frames.image_size:
-        raise ValueError(f"--heldout-data wrist images are {heldout.image_size} px, --data's {frames.image_size} px")
-    if heldout is not None and heldout.camera_fov != frames.camera_fov:
-        raise ValueError(f"--heldout-data wrist camera field of view is {heldout.camera_fov} degrees, "
-                         f"--data's {frames.camera_fov}")
+    if heldout is not None:
+        check_heldout(frames, train_prints, heldout, heldout_prints)
     train, val = frames.split_by_episode(cfg.validation_fraction, cfg.seed)
     prepare_out(cfg)
     out = cfg.out

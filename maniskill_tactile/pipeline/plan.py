@@ -106,7 +106,7 @@ def build_plan(preset: dict, out: Path, device: str, progress: bool) -> Plan:
                                            heldout_data=(collections["heldout"].out,) if "heldout" in collections else ()),
                             preset["pretrain"], "preset section 'pretrain'")
     runs = _runs(preset["train"], preset["evaluate"], shared_env, out, pretrain.out, device, progress)
-    _check_held_out(runs, collections["train"])
+    _check_held_out(runs, collections)
     _check_every_step(collections, pretrain, runs)
     return Plan(collections, pretrain, runs, cpus_per_run=runs[0].train.num_envs)
 
@@ -165,15 +165,23 @@ def _runs(train: dict, evaluate: dict, shared_env: dict, out: Path, encoder: Pat
     return tuple(runs)
 
 
-def _check_held_out(runs: tuple[TrainRun, ...], pretraining: CollectConfig) -> None:
+def _check_held_out(runs: tuple[TrainRun, ...], collections: dict[str, CollectConfig]) -> None:
     """The held-out objects must be new to every policy and to the encoder (evaluate checks only
-    sets named like a held-out split, not object ids)."""
-    seen = set(pretraining.env.object_ids) | {o for r in runs for o in r.train.env.object_ids}
-    heldout = expand_objects([s for s in runs[0].evaluate.sets if s != "seen"])
+    sets named like a held-out split, not object ids; pretrain checks its held-out data only
+    after the collections)."""
+    pretraining = set(collections["train"].env.object_ids)
+    if "heldout" in collections:
+        _refuse_shared(collections["heldout"].env.object_ids, pretraining, "collect_heldout", "pretraining")
+    seen = pretraining | {o for r in runs for o in r.train.env.object_ids}
+    _refuse_shared(expand_objects([s for s in runs[0].evaluate.sets if s != "seen"]), seen, "evaluate",
+                   "training or pretraining")
+
+
+def _refuse_shared(heldout, seen: set[str], section: str, what: str) -> None:
     shared = [o for o in heldout if o in seen]
     if shared:
-        raise ValueError(f"preset section 'evaluate': heldout shares {len(shared)} object(s) with the training or "
-                         f"pretraining objects: {', '.join(shared[:5])}")
+        raise ValueError(f"preset section {section!r}: heldout shares {len(shared)} object(s) with the {what} "
+                         f"objects: {', '.join(shared[:5])}")
 
 
 def _check_keys(where: str, data: dict, allowed: tuple[str, ...]) -> None:
