@@ -6,15 +6,17 @@ Our env runs the scripted grasp (so contacts and tactile are live); its figure i
 stability check that runs inside each episode's last step. Only env.step calls are timed, not
 resets. N processes run one env each, in parallel, and start timing together (after every one has
 built its env and taken its warm-up steps): N * steps / the slowest one's time. Each row
-is measured before, after, before, after (a fresh process each time) and the better of each
-pair kept, so both columns see the same drift of a shared VM. YCB rows need
-../shared/maniskill (or $MS_ASSET_DIR).
+is measured in PAIRS back-to-back pairs (before, after; a fresh process each time); the figures
+are the medians over the pairs, the ratio the median of the pairs' own ratios, so that a drift
+of the shared VM between pairs cancels and one disturbed process does not set a figure. YCB rows
+need ../shared/maniskill (or $MS_ASSET_DIR).
 """
 
 import argparse
 import json
 import multiprocessing as mp
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -27,6 +29,7 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED_ASSETS = REPO.parent / "shared" / "maniskill"
 BEFORE_REF = "cfb6b06"  # the last commit before the hull budget, the pad model and the contact walk
 STEPS, WARMUP = 300, 20
+PAIRS = 3
 # (objects, obs mode, tactile, wrist px, processes)
 ROWS = [
     ("train10", "rgb", "VK", 64, 1),
@@ -144,12 +147,14 @@ def main(before_ref: str, objects: list[str] | None):
                        check=True, capture_output=True)
         try:
             for row in rows:
-                pairs = [(measure_in(before, row), measure_in(REPO, row)) for _ in range(2)]
-                old, new = max(p[0] for p in pairs), max(p[1] for p in pairs)
+                pairs = [(measure_in(before, row), measure_in(REPO, row)) for _ in range(PAIRS)]
+                old, new = (statistics.median(p[i] for p in pairs) for i in (0, 1))
+                ratios = [a / b for b, a in pairs]
                 results.append(dict(objects=row[0], obs_mode=row[1], tactile=row[2], wrist=row[3], processes=row[4],
-                                    before=old, after=new, ratio=new / old))
+                                    before=old, after=new, ratio=statistics.median(ratios), pairs=pairs))
                 print(f"{row[0]:12s} {row[1]:5s} {row[2]:2s} {row[3]:3d}px x{row[4]}: before {old:6.1f}  "
-                      f"after {new:6.1f} steps/s  ({new / old:.2f}x)", flush=True)
+                      f"after {new:6.1f} steps/s  ({statistics.median(ratios):.2f}x; pairs "
+                      f"{', '.join(f'{r:.2f}' for r in ratios)})", flush=True)
         finally:
             subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(before)], check=False)
     stock = measure_in(REPO, ("stock", "rgb", "-", 64, 1)) if ycb and not objects else None

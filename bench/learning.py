@@ -5,10 +5,11 @@ With perfect vision (state mode: the noisy object pose and one-hot id) on 3 prim
 policy with grasp-position noise (the pretraining data's policy, ~15% success on train10). The
 same run without demos is beside it. Each run trains `--steps` env steps into bench/results/
 learning/<run>/ (rerunning continues an interrupted run), then its policy is evaluated
-deterministically on its training objects; the curve is the training episodes' success rate
-(stochastic policy) from TensorBoard. With `--encoder`, the image-mode runs (the embedding alone,
-and with the noisy object pose) train beside them, the wrist camera at the encoder's field of
-view; `--seed N` and `--tag NAME` put runs into <run>_seedN_NAME.
+deterministically on its training objects (10 episodes per object and `--eval-seeds` seed); the
+curve is the training episodes' success rate (stochastic policy) from TensorBoard. With
+`--encoder`, the image-mode runs (the embedding alone, and with the noisy object pose) train
+beside them, the wrist camera at the encoder's field of view; `--seed N` and `--tag NAME` put
+runs into <run>_seedN_NAME.
 
     bench/run.sh learning               # or: .venv/bin/python bench/learning.py --steps 60000 [--encoder DIR]
 """
@@ -75,6 +76,12 @@ def success_curve(run: Path, window: int) -> list[tuple[int, float]]:
             for end in range(window, int(steps.max()) + 1, window) if ((steps > end - window) & (steps <= end)).any()]
 
 
+def evaluated_with(out: Path, seeds: list[int]) -> bool:
+    """Whether `out` holds an evaluation over these evaluation seeds."""
+    results = out / "results.json"
+    return results.is_file() and json.loads(results.read_text())["seeds"] == seeds
+
+
 def evaluated_success(out: Path) -> dict:
     results = json.loads((out / "results.json").read_text())
     return {s["name"]: s["success"] for s in results["sets"]}
@@ -87,7 +94,9 @@ def main():
     parser.add_argument("--steps", type=int, default=60_000)
     parser.add_argument("--runs", nargs="+", default=[*RUNS, *IMAGE_RUNS], choices=[*RUNS, *IMAGE_RUNS])
     parser.add_argument("--encoder", type=Path, help="a pretrained encoder (`mstactile pretrain`): runs the image runs")
-    parser.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes per object")
+    parser.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes per object and seed")
+    # Three seeds: the baseline's success differs by seed (2/30 at seed 0, 15/60 at seeds 1-2 on 2026-12-17).
+    parser.add_argument("--eval-seeds", type=int, nargs="+", default=[0, 1, 2], help="evaluation seeds")
     parser.add_argument("--seed", type=int, default=0, help="training seed (runs of seed N > 0 go to <run>_seedN)")
     parser.add_argument("--tag", default="", help="runs go to <run>_TAG (another encoder, say)")
     args = parser.parse_args()
@@ -101,6 +110,7 @@ def main():
 
         camera = ["--encoder", str(args.encoder), "--wrist-camera-fov", str(load_encoder(args.encoder).camera_fov)]
         runs |= {name: [*IMAGE_RUNS[name], *camera] for name in args.runs if name in IMAGE_RUNS}
+    seeds = ["--seeds", *map(str, args.eval_seeds), "--workers", "2"]
     for name, options in runs.items():
         run = RESULTS / "_".join([name, *([f"seed{args.seed}"] if args.seed else []), *([args.tag] if args.tag else [])])
         if trained_steps(run) < args.steps:  # a run trained further before is kept as it is
@@ -109,16 +119,17 @@ def main():
                               "--checkpoint-every", "2000", "--no-progress", "--seed", str(args.seed),
                               *resume, *options]) == 0
         evaluation = run / "evaluation"
-        if not (evaluation / "results.json").is_file():
+        if not evaluated_with(evaluation, args.eval_seeds):
             assert mstactile(["evaluate", "--policy", f"checkpoint:{run / 'policy'}", "--sets", "seen",
-                              "--episodes-per-object", str(args.eval_episodes), "--videos", "2",
+                              "--episodes-per-object", str(args.eval_episodes), *seeds, "--videos", "2",
                               "--out", str(evaluation), "--overwrite"]) == 0
         summary["runs"][run.name] = dict(env_steps=trained_steps(run), curve=success_curve(run, 5000),
                                      evaluation=evaluated_success(evaluation))
     baseline = RESULTS / "baseline"
-    if not (baseline / "results.json").is_file():
+    if not evaluated_with(baseline, args.eval_seeds):
         assert mstactile(["evaluate", "--policy", BASELINE, "--sets", *objects, "--episodes-per-object",
-                          str(args.eval_episodes), "--videos", "0", "--out", str(baseline), "--overwrite"]) == 0
+                          str(args.eval_episodes), *seeds, "--videos", "0", "--out", str(baseline),
+                          "--overwrite"]) == 0
     summary["baseline"] = {BASELINE: evaluated_success(baseline)}
     print(json.dumps(summary, indent=1))
     (RESULTS / "summary.json").write_text(json.dumps(summary, indent=1))

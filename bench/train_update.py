@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3.common.logger import configure
+from torch.utils.flop_counter import FlopCounterMode
 
 from maniskill_tactile.train.agent import Batch
 from maniskill_tactile.train.mpo import MPOAgent, MPOConfig
@@ -53,6 +54,24 @@ def ours(agent) -> float:
     batch = Batch(torch.randn(BATCH, OBS_DIM, generator=g), torch.rand(BATCH, ACTION_DIM, generator=g) * 2 - 1,
                   torch.randn(BATCH, generator=g), torch.randn(BATCH, OBS_DIM, generator=g), torch.full((BATCH,), 0.99))
     return lambda: agent.update(batch)
+
+
+def update_gflop(update) -> float:
+    """GFLOP of one update, by torch's FLOP counter (matrix products; elementwise work is not counted)."""
+    with FlopCounterMode(display=False) as counter:
+        update()
+    return counter.get_total_flops() / 1e9
+
+
+def matmul_gflop_per_s(seconds: float = 1.0) -> float:
+    """This CPU's rate for the critics' middle layer (two (256 x 256) @ (256 x 512) products at once),
+    at torch's current thread count: the ceiling for an update made of such products."""
+    a, b = torch.randn(2, BATCH, HIDDEN[1]), torch.randn(2, HIDDEN[1], HIDDEN[2])
+    flop, count, start = 2 * a.numel() * HIDDEN[2], 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        torch.bmm(a, b)
+        count += 1
+    return flop * count / (time.perf_counter() - start) / 1e9
 
 
 def sb3() -> callable:
@@ -97,10 +116,14 @@ def main():
     ratio = rows["SAC (ours)"] / rows["SAC (stable-baselines3)"]
     overlapped = rows[overlapped_name] / rows["SAC (stable-baselines3)"]
     print(f"ours / SB3 (SAC updates/s): {ratio:.2f} one half after the other, {overlapped:.2f} overlapped")
+    gflop, rate = update_gflop(updates["SAC (ours)"][0]), matmul_gflop_per_s()
+    print(f"our SAC update: {gflop:.2f} GFLOP; this CPU's batched matmul at {args.threads} thread(s) "
+          f"{rate:.0f} GFLOP/s, so the products alone take >= {1000 * gflop / rate:.1f} ms an update")
     out = Path(__file__).parent / "results" / "train_update.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(dict(updates_per_s=rows, ours_over_sb3=ratio, overlapped_over_sb3=overlapped,
-                                   threads=args.threads, updates=count), indent=1))
+                                   sac_update_gflop=gflop, matmul_gflop_per_s=rate, threads=args.threads,
+                                   updates=count), indent=1))
     print(f"wrote {out}")
 
 
