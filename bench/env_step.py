@@ -150,10 +150,11 @@ def main(before_ref: str, objects: list[str] | None):
                 pairs = [(measure_in(before, row), measure_in(REPO, row)) for _ in range(PAIRS)]
                 old, new = (statistics.median(p[i] for p in pairs) for i in (0, 1))
                 ratios = [a / b for b, a in pairs]
+                ratio = statistics.median(ratios)
                 results.append(dict(objects=row[0], obs_mode=row[1], tactile=row[2], wrist=row[3], processes=row[4],
-                                    before=old, after=new, ratio=statistics.median(ratios), pairs=pairs))
+                                    before=old, after=new, ratio=ratio, pairs=pairs))
                 print(f"{row[0]:12s} {row[1]:5s} {row[2]:2s} {row[3]:3d}px x{row[4]}: before {old:6.1f}  "
-                      f"after {new:6.1f} steps/s  ({statistics.median(ratios):.2f}x; pairs "
+                      f"after {new:6.1f} steps/s  ({ratio:.2f}x; pairs "
                       f"{', '.join(f'{r:.2f}' for r in ratios)})", flush=True)
         finally:
             subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(before)], check=False)

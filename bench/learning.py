@@ -110,7 +110,7 @@ def main():
 
         camera = ["--encoder", str(args.encoder), "--wrist-camera-fov", str(load_encoder(args.encoder).camera_fov)]
         runs |= {name: [*IMAGE_RUNS[name], *camera] for name in args.runs if name in IMAGE_RUNS}
-    seeds = ["--seeds", *map(str, args.eval_seeds), "--workers", "2"]
+    evaluation_options = ["--seeds", *map(str, args.eval_seeds), "--workers", "2"]
     for name, options in runs.items():
         run = RESULTS / "_".join([name, *([f"seed{args.seed}"] if args.seed else []), *([args.tag] if args.tag else [])])
         if trained_steps(run) < args.steps:  # a run trained further before is kept as it is
@@ -121,14 +121,14 @@ def main():
         evaluation = run / "evaluation"
         if not evaluated_with(evaluation, args.eval_seeds):
             assert mstactile(["evaluate", "--policy", f"checkpoint:{run / 'policy'}", "--sets", "seen",
-                              "--episodes-per-object", str(args.eval_episodes), *seeds, "--videos", "2",
+                              "--episodes-per-object", str(args.eval_episodes), *evaluation_options, "--videos", "2",
                               "--out", str(evaluation), "--overwrite"]) == 0
         summary["runs"][run.name] = dict(env_steps=trained_steps(run), curve=success_curve(run, 5000),
                                      evaluation=evaluated_success(evaluation))
     baseline = RESULTS / "baseline"
     if not evaluated_with(baseline, args.eval_seeds):
         assert mstactile(["evaluate", "--policy", BASELINE, "--sets", *objects, "--episodes-per-object",
-                          str(args.eval_episodes), *seeds, "--videos", "0", "--out", str(baseline),
+                          str(args.eval_episodes), *evaluation_options, "--videos", "0", "--out", str(baseline),
                           "--overwrite"]) == 0
     summary["baseline"] = {BASELINE: evaluated_success(baseline)}
     print(json.dumps(summary, indent=1))
