@@ -42,6 +42,8 @@ RUNS = {"sac_demos": AGENT, "sac_no_demos": [*AGENT, "--demo-episodes", "0"],
         "sac_demos_bc100_pretrain": [*AGENT, *bc(100), *PRETRAIN],
         # that fit alone: no update follows (the run's steps are random actions), what SAC adds to it
         "bc_pretrain_only": [*AGENT, *bc(100), *PRETRAIN, "--learning-starts", str(10**9)]}
+# DART demos (train/README.md): noise on the demos' executed arm targets, the scripted action stored;
+DART = ["--demo-action-noise", "0.1"]  # the TCP ~55 mm off the plan (median; 36 mm laterally), 2026-12-17-encoder-data.md
 # Image mode (with --encoder): the same agent and BC term from the frozen encoder's embedding,
 # alone or with the noisy object pose beside it; 200 demo episodes, as an image-mode step costs
 # ~3x a state-mode one here.
@@ -51,7 +53,15 @@ IMAGE_RUNS = {"image_sac_demos_bc100": [*AGENT, *bc(100, demo_episodes=200)],
               "image_pose_sac_demos_bc100_pretrain": [*AGENT, *bc(100, demo_episodes=200), "--object-pose-input",
                                                       *PRETRAIN],
               # the embedding alone with the state runs' 600 demos
-              "image_sac_demos600_bc100_pretrain": [*AGENT, *bc(100), *PRETRAIN]}
+              "image_sac_demos600_bc100_pretrain": [*AGENT, *bc(100), *PRETRAIN],
+              # that run's BC fit alone (no update follows), as `bc_pretrain_only` is the state runs'
+              "image_bc_pretrain_only": [*AGENT, *bc(100), *PRETRAIN, "--learning-starts", str(10**9)],
+              "image_pose_bc_pretrain_only": [*AGENT, *bc(100), *PRETRAIN, "--object-pose-input",
+                                              "--learning-starts", str(10**9)],
+              # the BC fit alone from DART demos: noise on their executed arm targets, scripted labels
+              "image_bc_pretrain_only_dart": [*AGENT, *bc(100), *PRETRAIN, *DART, "--learning-starts", str(10**9)],
+              # and SAC after that fit
+              "image_sac_demos600_bc100_pretrain_dart": [*AGENT, *bc(100), *PRETRAIN, *DART]}
 BASELINE = "scripted:0.043"  # the pretraining data's policy (encoders/README.md)
 
 

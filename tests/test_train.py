@@ -151,6 +151,8 @@ def test_image_mode_with_the_object_pose_keeps_it_beside_the_embeddings(tiny_enc
     (["--mpo.n-step", "0"], "--mpo.n-step=0 is not allowed; it must be >= 1"),
     (["--sac.bc-pretrain-steps", "-1"], "--sac.bc-pretrain-steps=-1 is not allowed; it must be >= 0"),
     (["--sac.bc-pretrain-lr", "0"], "--sac.bc-pretrain-lr=0.0 is not allowed; it must be > 0"),
+    (["--demo-action-noise", "-0.1"], "--demo-action-noise=-0.1 is not allowed; it must be >= 0"),
+    (["--demo-action-noise", "nan"], "--demo-action-noise=nan is not allowed; it must be a finite number"),
     (["--sac.bc-pretrain-steps", "9", "--demo-episodes", "0"], "--sac.bc-pretrain-steps=9 needs demos kept apart"),
     (["--sac.bc-pretrain-steps", "9", "--demo-share", "0"], "--sac.bc-pretrain-steps=9 needs demos kept apart"),
     (["--sac.bc-weight", "1", "--demo-episodes", "0"], "--sac.bc-weight=1 clones demos: --demo-episodes=0 must be > 0"),
@@ -240,6 +242,26 @@ def test_the_loop_trains_on_batched_envs(tmp_path):
         envs.close()
     assert counters["env_steps"] == 60 and counters["episodes"] == 3 and counters["updates"] == 40
     assert len(replay) == 60 and len(np.load(tmp_path / "demo.npz")["reward"]) == 20
+
+
+def test_demo_action_noise_moves_the_states_and_keeps_the_scripted_labels():
+    """DART demos: the same seeded episode with and without the noise on the executed arm targets
+    stores the same (scripted) actions, while the arm, and so the observations, go elsewhere."""
+    config = EnvConfig(objects=tuple(OBJECTS), episode_steps=20)
+    stored = {}
+    for noise in (0.0, 0.1):
+        envs = BatchedTrainingEnvs(config, 1, None, 0.01, sim_backend="physx_cpu")
+        buffer = ReplayBuffer(envs.single_observation_space.shape[0], 8, 1, 100)
+        try:
+            fill_demonstrations(envs, buffer, 1, seed=0, action_noise=noise)
+        finally:
+            envs.close()
+        stored[noise] = buffer.state_dict()
+    clean, noisy = stored[0.0], stored[0.1]
+    assert len(clean["action"]) == len(noisy["action"]) == 20
+    np.testing.assert_array_equal(clean["action"], noisy["action"])
+    np.testing.assert_array_equal(clean["obs"][0], noisy["obs"][0])  # the same reset
+    assert np.abs(clean["next_obs"] - noisy["next_obs"]).max(axis=1).min() > 1e-4  # every step went elsewhere
 
 
 def test_the_image_memory_takes_each_env_step_once(tiny_encoder):

@@ -60,6 +60,10 @@ class TrainConfig:
     """scripted-grasp episodes written into the replay before learning (0: no demo injection)"""
     demo_noise: float = 0.0
     """grasp-position error of the demonstrations, metres (std)"""
+    demo_action_noise: float = 0.0
+    """std of a time-correlated noise on the demonstrations' executed arm joint targets, in the
+    agents' [-1, 1] units; the replay keeps the scripted action (DART: the demos show the way back
+    to the plan from states off it)"""
     reward_scale: float = 0.01
     """factor on the env's dense reward (its grasp reward reaches 1000)"""
     replay_capacity: int = 2_000_000
@@ -115,6 +119,8 @@ def check_options(cfg: TrainConfig) -> None:
     if cfg.demo_episodes < 0 or not cfg.demo_noise >= 0 or not cfg.reward_scale > 0:
         raise ValueError(f"--demo-episodes={cfg.demo_episodes}, --demo-noise={cfg.demo_noise}, "
                          f"--reward-scale={cfg.reward_scale}: they must be >= 0, >= 0 and > 0")
+    if not cfg.demo_action_noise >= 0:
+        raise ValueError(f"--demo-action-noise={cfg.demo_action_noise} is not allowed; it must be >= 0")
     check_sim_backend(cfg.sim_backend)
     if cfg.algorithm == "sac" and cfg.sac.bc_pretrain_steps and not (cfg.demo_episodes and cfg.loop.demo_share):
         raise ValueError(f"--sac.bc-pretrain-steps={cfg.sac.bc_pretrain_steps} needs demos kept apart: "
@@ -169,7 +175,8 @@ def run_train(cfg: TrainConfig) -> int:
                               agent_cfg.n_step, agent_cfg.gamma)
 
         def fill_demo(buffer):
-            result = fill_demonstrations(envs, buffer, cfg.demo_episodes, seed=cfg.loop.seed + 10**6)
+            result = fill_demonstrations(envs, buffer, cfg.demo_episodes, seed=cfg.loop.seed + 10**6,
+                                         action_noise=cfg.demo_action_noise)
             rounded = (f" (--demo-episodes {cfg.demo_episodes}, rounded up to whole rounds of the {cfg.num_envs} envs)"
                        if result["demo_episodes"] != cfg.demo_episodes else "")
             print(f"demo injection: {result['demo_episodes']} scripted episodes{rounded}, success "
