@@ -153,7 +153,8 @@ def test_kill_9_keeps_finished_episodes_and_resume_completes(tmp_path):
     wait_for([first, journaled], process)  # episodes 0-1 are a finalized shard, 2 is in the next one
     os.killpg(process.pid, signal.SIGKILL)
     process.wait()
-    assert first.exists() and journaled.exists()  # (episode 3 may be journaled too: the writer is niced)
+    assert first.exists() and journaled.exists()
+    in_journal = len(list((out / "journal").glob("episode_*.npz")))  # 1, or 2 with episode 3 (the writer is niced)
     shard = LeRobotDataset("mstactile/shard", root=first)  # a finalized shard loads as it is
     assert shard.num_episodes == 2 and shard.num_frames == 120
     kept_actions = np.array(shard.hf_dataset["action"])[:60]
@@ -164,7 +165,7 @@ def test_kill_9_keeps_finished_episodes_and_resume_completes(tmp_path):
 
     resumed = mstactile(*args, "--resume")
     assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert "2 already done, 1 to write from the journal" in resumed.stdout
+    assert f"2 already done, {in_journal} to write from the journal" in resumed.stdout
     dataset = LeRobotDataset("mstactile/test", root=out)
     assert dataset.num_episodes == 4
     assert np.unique(np.array(dataset.hf_dataset["episode_index"])).tolist() == [0, 1, 2, 3]
