@@ -33,6 +33,7 @@ def fill_demonstrations(envs: gym.vector.VectorEnv, buffer: ReplayBuffer, episod
     rng = np.random.default_rng(seed)
     obs, _ = envs.reset(seed=seed)
     noise = np.zeros((envs.num_envs, ARM_JOINTS))
+    low, high = space.low[:ARM_JOINTS], space.high[:ARM_JOINTS]
     innovation = action_noise * np.sqrt(1 - NOISE_CORRELATION ** 2)  # keeps the noise's std at action_noise
     successes: list[bool] = []
     while len(successes) < episodes:
@@ -40,9 +41,7 @@ def fill_demonstrations(envs: gym.vector.VectorEnv, buffer: ReplayBuffer, episod
         executed = actions.copy()
         if action_noise > 0:
             noise = NOISE_CORRELATION * noise + innovation * rng.standard_normal(noise.shape)
-            half_range = (space.high - space.low)[:ARM_JOINTS] / 2
-            executed[:, :ARM_JOINTS] = np.clip(actions[:, :ARM_JOINTS] + noise * half_range,
-                                               space.low[:ARM_JOINTS], space.high[:ARM_JOINTS])
+            executed[:, :ARM_JOINTS] = np.clip(actions[:, :ARM_JOINTS] + noise * (high - low) / 2, low, high)
         next_obs, reward, terminated, truncated, info = envs.step(executed)
         done = terminated | truncated
         final_obs = next_obs.copy()
