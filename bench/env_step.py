@@ -21,6 +21,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from machine import cpu_name, cpu_steal, stolen_share
@@ -125,6 +126,17 @@ def measure(row: tuple) -> float:
     return processes * STEPS / max(times)
 
 
+@contextmanager
+def worktree(ref: str, path: Path):
+    """This repository's commit `ref` checked out at `path` for the block (a git worktree)."""
+    subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(path), ref], check=True,
+                   capture_output=True)
+    try:
+        yield path
+    finally:
+        subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(path)], check=False)
+
+
 def measure_in(tree: Path, row: tuple) -> float:
     """steps/s of `row` with the package of `tree`, in a fresh process."""
     env = dict(os.environ, PYTHONPATH=str(tree), HF_HUB_OFFLINE="1")
@@ -141,23 +153,17 @@ def main(before_ref: str, objects: list[str] | None):
     if not rows:
         raise SystemExit(f"no rows to measure: {objects} needs $MS_ASSET_DIR with the YCB objects")
     steal, results = cpu_steal(), []
-    with tempfile.TemporaryDirectory() as folder:
-        before = Path(folder) / "before"
-        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(before), before_ref],
-                       check=True, capture_output=True)
-        try:
-            for row in rows:
-                pairs = [(measure_in(before, row), measure_in(REPO, row)) for _ in range(PAIRS)]
-                old, new = (statistics.median(p[i] for p in pairs) for i in (0, 1))
-                ratios = [a / b for b, a in pairs]
-                ratio = statistics.median(ratios)
-                results.append(dict(objects=row[0], obs_mode=row[1], tactile=row[2], wrist=row[3], processes=row[4],
-                                    before=old, after=new, ratio=ratio, pairs=pairs))
-                print(f"{row[0]:12s} {row[1]:5s} {row[2]:2s} {row[3]:3d}px x{row[4]}: before {old:6.1f}  "
-                      f"after {new:6.1f} steps/s  ({ratio:.2f}x; pairs "
-                      f"{', '.join(f'{r:.2f}' for r in ratios)})", flush=True)
-        finally:
-            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(before)], check=False)
+    with tempfile.TemporaryDirectory() as folder, worktree(before_ref, Path(folder) / "before") as before:
+        for row in rows:
+            pairs = [(measure_in(before, row), measure_in(REPO, row)) for _ in range(PAIRS)]
+            old, new = (statistics.median(p[i] for p in pairs) for i in (0, 1))
+            ratios = [a / b for b, a in pairs]
+            ratio = statistics.median(ratios)
+            results.append(dict(objects=row[0], obs_mode=row[1], tactile=row[2], wrist=row[3], processes=row[4],
+                                before=old, after=new, ratio=ratio, pairs=pairs))
+            print(f"{row[0]:12s} {row[1]:5s} {row[2]:2s} {row[3]:3d}px x{row[4]}: before {old:6.1f}  "
+                  f"after {new:6.1f} steps/s  ({ratio:.2f}x; pairs "
+                  f"{', '.join(f'{r:.2f}' for r in ratios)})", flush=True)
     stock = measure_in(REPO, ("stock", "rgb", "-", 64, 1)) if ycb and not objects else None
     if stock:
         print(f"PickSingleYCB-v1 + panda_wristcam (stock, random actions) 64 px: {stock:.1f} steps/s")
