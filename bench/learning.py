@@ -37,7 +37,7 @@ def bc(weight: int, demo_episodes: int = 600) -> list[str]:
 # 2026-12-16 took (8/12 grasps from the state-mode demos).
 PRETRAIN = ["--sac.bc-pretrain-steps", "6000"]
 NO_UPDATES = ["--learning-starts", str(10**9)]  # the run's steps are random actions: the BC fit alone
-# DART demos (train/README.md): noise on the demos' executed arm targets, the scripted action stored;
+# DART demos (train/README.md): noise on the demos' executed arm targets, the scripted action stored.
 DART = ["--demo-action-noise", "0.1"]  # the TCP ~55 mm off the plan (median; 36 mm laterally), 2026-12-17-encoder-data.md
 RUNS = {"sac_demos": AGENT, "sac_no_demos": [*AGENT, "--demo-episodes", "0"],
         "sac_demos_bc": [*AGENT, *bc(10)], "sac_demos_bc100": [*AGENT, *bc(100)],
@@ -59,10 +59,10 @@ IMAGE_RUNS = {"image_sac_demos_bc100": [*AGENT, *bc(100, demo_episodes=200)],
               # that run's BC fit alone (no update follows), as `bc_pretrain_only` is the state runs'
               "image_bc_pretrain_only": [*AGENT, *bc(100), *PRETRAIN, *NO_UPDATES],
               "image_pose_bc_pretrain_only": [*AGENT, *bc(100), *PRETRAIN, "--object-pose-input", *NO_UPDATES],
-              "image_pose_bc_pretrain_only_dart": [*AGENT, *bc(100), *PRETRAIN, "--object-pose-input", *DART,
-                                                   *NO_UPDATES],
               # the BC fit alone from DART demos: noise on their executed arm targets, scripted labels
               "image_bc_pretrain_only_dart": [*AGENT, *bc(100), *PRETRAIN, *DART, *NO_UPDATES],
+              "image_pose_bc_pretrain_only_dart": [*AGENT, *bc(100), *PRETRAIN, "--object-pose-input", *DART,
+                                                   *NO_UPDATES],
               # and SAC after that fit
               "image_sac_demos600_bc100_pretrain_dart": [*AGENT, *bc(100), *PRETRAIN, *DART]}
 BASELINE = "scripted:0.043"  # the pretraining data's policy (encoders/README.md)

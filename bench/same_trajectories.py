@@ -30,8 +30,6 @@ OLD_DEFAULTS = dict(finger_collision="taxels", object_max_hulls=None)
 
 def record(out: Path, old_defaults: bool) -> None:
     """EPISODES scripted episodes, seeds 0.., in this process's tree -> out (npz)."""
-    import torch
-
     from maniskill_tactile.cpu_env import configure_env_process, make_cpu_env
     from maniskill_tactile.scripted import ScriptedGrasp
 
@@ -49,7 +47,7 @@ def record(out: Path, old_defaults: bool) -> None:
             rows["qpos"].append(base.agent.robot.get_qpos()[0].numpy())
             rows["object_pose"].append(base.obj.pose.raw_pose[0].numpy())
             rows["reward"].append(float(reward))
-            rows["tactile"].append(torch.as_tensor(base._memory["tactile"][0, -1]).numpy())
+            rows["tactile"].append(base._memory["tactile"][0, -1].numpy())  # this step's reading
             rows["episode"].append(seed)
     env.close()
     np.savez(out, **{k: np.asarray(v) for k, v in rows.items()})
