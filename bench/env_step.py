@@ -137,12 +137,16 @@ def worktree(ref: str, path: Path):
         subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(path)], check=False)
 
 
+def run_in(tree: Path, script: str, *args: str) -> str:
+    """Run a bench script in a fresh process that imports the package of `tree`; -> its stdout."""
+    env = dict(os.environ, PYTHONPATH=str(tree), HF_HUB_OFFLINE="1")
+    return subprocess.run([sys.executable, script, *args], env=env, cwd=tree, capture_output=True, text=True,
+                          check=True).stdout
+
+
 def measure_in(tree: Path, row: tuple) -> float:
     """steps/s of `row` with the package of `tree`, in a fresh process."""
-    env = dict(os.environ, PYTHONPATH=str(tree), HF_HUB_OFFLINE="1")
-    result = subprocess.run([sys.executable, __file__, "--measure", json.dumps(row)], env=env, cwd=tree,
-                            capture_output=True, text=True, check=True)
-    return float(result.stdout.strip().splitlines()[-1])
+    return float(run_in(tree, __file__, "--measure", json.dumps(row)).strip().splitlines()[-1])
 
 
 def main(before_ref: str, objects: list[str] | None):

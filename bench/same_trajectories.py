@@ -13,15 +13,12 @@ operations (bench/results/2026-12-17-env_step.md: within 1.1e-5 of the net force
 
 import argparse
 import json
-import os
-import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from env_step import BEFORE_REF, REPO, worktree
+from env_step import BEFORE_REF, REPO, run_in, worktree
 
 EPISODES, OBJECTS = 6, "train10"
 # The defaults the speed work changed, set back in this tree (the before tree has no such options).
@@ -35,7 +32,7 @@ def record(out: Path, old_defaults: bool) -> None:
 
     configure_env_process()
     env = make_cpu_env(obs_mode="state", objects=(OBJECTS,), tactile="V", **(OLD_DEFAULTS if old_defaults else {}))
-    base, rows = env.unwrapped, {"qpos": [], "object_pose": [], "reward": [], "tactile": [], "episode": []}
+    base, rows = env.unwrapped, {"qpos": [], "object_pose": [], "reward": [], "tactile": []}
     for seed in range(EPISODES):
         env.reset(seed=seed)
         policy = ScriptedGrasp(base, seed=seed)
@@ -48,15 +45,12 @@ def record(out: Path, old_defaults: bool) -> None:
             rows["object_pose"].append(base.obj.pose.raw_pose[0].numpy())
             rows["reward"].append(float(reward))
             rows["tactile"].append(base._memory["tactile"][0, -1].numpy())  # this step's reading
-            rows["episode"].append(seed)
     env.close()
     np.savez(out, **{k: np.asarray(v) for k, v in rows.items()})
 
 
 def record_in(tree: Path, out: Path, old_defaults: bool) -> dict[str, np.ndarray]:
-    env = dict(os.environ, PYTHONPATH=str(tree), HF_HUB_OFFLINE="1")
-    command = [sys.executable, __file__, "--record", str(out), *(["--old-defaults"] if old_defaults else [])]
-    subprocess.run(command, env=env, cwd=tree, check=True, capture_output=True, text=True)
+    run_in(tree, __file__, "--record", str(out), *(["--old-defaults"] if old_defaults else []))
     return dict(np.load(out))
 
 
