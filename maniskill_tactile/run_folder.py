@@ -117,7 +117,11 @@ class OtherOptions(ValueError):
 
     def __init__(self, finding: str, remedy: str):
         super().__init__(f"{finding}; {remedy}")
-        self.finding = finding
+        self.finding, self.remedy = finding, remedy
+
+    def __reduce__(self):
+        # by its two fields: a run's error crosses from a worker process or a Ray task to the pipeline
+        return type(self), (self.finding, self.remedy)
 
 
 def refuse_other_options(out: Path, stage: str, recorded: dict, requested: dict,

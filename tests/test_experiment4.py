@@ -165,8 +165,27 @@ def test_ray_dispatch_gives_the_same_report_files(killed_and_resumed):
         assert env_steps(out / "train" / name) == TRAIN_STEPS
 
 
+@pytest.mark.parametrize("dispatch", ["ray", "processes"])
+def test_a_refused_run_comes_back_as_its_one_line(killed_and_resumed, tmp_path, capsys, dispatch):
+    """A run refused for other options (its finished training had other SAC sizes) comes back from
+    a Ray task or a worker process as its own one-line error, without a remote traceback."""
+    if dispatch == "ray":
+        pytest.importorskip("ray")
+    _, out, _, _ = killed_and_resumed
+    options = PRESET["train"]["options"] | {"sac": {"hidden": [16, 16]}}
+    preset = write_preset(tmp_path, train=PRESET["train"] | {"object_sets": {"10": SETS["10"]}, "tactile": ["E"],
+                                                             "options": options})
+    assert run_experiment4(Experiment4Config(preset=str(preset), out=out, dispatch=dispatch)) == 1
+    errors = [line for line in capsys.readouterr().err.splitlines() if line.startswith("mstactile: error:")]
+    assert len(errors) == 2, errors
+    assert errors[0].startswith(f"mstactile: error: run {FIRST_RUN}: step train/{FIRST_RUN}: ")
+    assert "made with other options (first difference: 'sac.hidden'" in errors[0]
+    assert errors[1].startswith(f"mstactile: error: 1 run(s) failed ({FIRST_RUN})")
+
+
 @pytest.mark.parametrize("changes, message", [
-    (dict(preset="no_such_preset"), "--preset='no_such_preset' is not allowed; presets: medium, paper, small, tiny"),
+    (dict(preset="no_such_preset"),
+     "--preset='no_such_preset' is not allowed; presets: medium, paper, quick, small, tiny, zoo"),
     (dict(dispatch="slurm"), "--dispatch='slurm' is not allowed; allowed: ray, processes, inline"),
     (dict(workers=0), "--workers=0 is not allowed"),
     (dict(ray_address="bogus"), "--ray-address='bogus' is not allowed"),
@@ -179,12 +198,13 @@ def test_bad_input_is_one_line(tmp_path, changes, message):
     assert not (tmp_path / "run").exists()
 
 
-@pytest.mark.parametrize("name", ["tiny", "small", "medium", "paper"])
+@pytest.mark.parametrize("name", ["quick", "tiny", "small", "medium", "paper"])
 def test_every_shipped_preset_builds_its_checked_plan(name, tmp_path):
     """Each shipped pipeline preset names only options that exist, with allowed values (what the
     train stage checks before it runs), for every run of its grid."""
     plan = build_plan(load_preset(find_preset(name)), tmp_path / name, "cpu", progress=False)
-    assert {run.tactile for run in plan.runs} == {"E", "V"} and {run.objects_label for run in plan.runs} == {"10", "100"}
+    assert {run.tactile for run in plan.runs} == {"E", "V"}
+    assert {run.objects_label for run in plan.runs} == ({"10"} if name == "tiny" else {"10", "100"})
     for run in plan.runs:
         check_all(run.train)
         assert run.train.encoder == (tmp_path / name / "encoder").resolve()

@@ -3,6 +3,7 @@
 
 import itertools
 import json
+import pickle
 import re
 from pathlib import Path
 
@@ -221,6 +222,16 @@ def test_train_status(tmp_path):
     cfg.run.total_steps, cfg.loop.seed = 100, 3
     with pytest.raises(OtherOptions, match="first difference: 'loop.seed', 0 there, 3 asked"):
         training.status(cfg)
+    cfg.run.total_steps = 200  # resumable, but of other options: refused as well
+    with pytest.raises(OtherOptions, match="first difference: 'loop.seed', 0 there, 3 asked"):
+        training.status(cfg)
+
+
+def test_other_options_cross_process_boundaries_whole():
+    """A run's refusal reaches the pipeline from a worker process or a Ray task by pickle."""
+    error = OtherOptions("'out' holds a training run made with other options", "give another --out")
+    copy = pickle.loads(pickle.dumps(error))
+    assert type(copy) is OtherOptions and str(copy) == str(error) and copy.finding == error.finding
 
 
 def test_evaluate_status(tmp_path):

@@ -61,8 +61,10 @@ def test_an_installed_wheel_finds_every_preset_protocol_and_split_from_another_f
 
 
 @pytest.mark.slow
-def test_an_installed_wheel_runs_the_main_job_from_another_folder(installed_wheel, tmp_path):
+def test_an_installed_wheel_runs_the_pipeline_from_another_folder(installed_wheel, tmp_path):
+    """Every stage from the wheel's own package data (the quick preset: the main job's stages at
+    the smallest scale; the main job itself runs from the checkout in test_main_job.py)."""
     done = run_installed(installed_wheel, tmp_path, "-m", "maniskill_tactile.cli.main", "experiment4", "--preset",
-                         "tiny", timeout=1800)
+                         "quick", timeout=1800)
     assert done.returncode == 0, done.stderr[-3000:]
-    assert (tmp_path / "runs" / "experiment4" / "tiny" / "report" / "report.md").is_file()
+    assert (tmp_path / "runs" / "experiment4" / "quick" / "report" / "report.md").is_file()

@@ -16,7 +16,8 @@ class Experiment4Config:
     add sensors of the zoo, or train on the state input (no encoder: the zoo preset)."""
 
     preset: str = "tiny"
-    """tiny (toy scale: shows the pipeline), small, medium, paper (the paper's scale), zoo (the sensors), or a .json path"""
+    """tiny (the main job: the shortest run found that learns to grasp), quick (every stage at the smallest
+    scale), small, medium, paper (the paper's scale), zoo (the sensors), or a .json path"""
     out: Path | None = None
     """run folder (default: runs/experiment4/<preset name>)"""
     dispatch: str = "ray"

@@ -78,7 +78,9 @@ def _ray(runs: list[TrainRun], workers: int, cpus_per_run: int, address: str | N
             run = pending.pop(ref)
             try:
                 yield run, ray.get(ref)
-            except ray.exceptions.RayTaskError as exc:
-                yield run, exc.as_instanceof_cause()
+            except ray.exceptions.RayTaskError as exc:  # the run's own exception, without Ray's remote traceback
+                yield run, exc.cause if isinstance(exc.cause, BaseException) else exc.as_instanceof_cause()
+            except ray.exceptions.UnserializableException as exc:  # an error that does not pickle:
+                yield run, RuntimeError(str(exc).strip().splitlines()[-1])  # its last line, "Type: message"
     finally:
         ray.shutdown()

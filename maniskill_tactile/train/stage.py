@@ -195,14 +195,15 @@ def trained_steps(out: Path) -> int | None:
 
 def status(cfg: TrainConfig) -> Status:
     """The status of `cfg`'s run in its OUT: done once a checkpoint has its step budget and the
-    policy is written; a finished run of other options is refused (OtherOptions)."""
+    policy is written; a run of other options, finished or not, is refused (OtherOptions), so
+    that a pipeline names it before the run starts."""
     out = cfg.run.out
     steps = trained_steps(out)
     if steps is None:
         return FRESH
+    run_folder(out).refuse_other_options(cfg.record(), TrainConfig.recorded(out))
     if steps < cfg.run.total_steps or not (out / POLICY_FOLDER / POLICY_FILE).is_file():
         return RESUMABLE
-    run_folder(out).refuse_other_options(cfg.record(), TrainConfig.recorded(out))
     return DONE
 
 
