@@ -1,7 +1,9 @@
 """Comparing a run's recorded options with the options of a rerun (resume, or a pipeline step
 whose output exists): every stage refuses to continue work made with other options."""
 
+import hashlib
 import json
+from pathlib import Path
 
 
 def as_record(value):
@@ -29,3 +31,27 @@ def with_defaults(recorded: dict, defaults: dict) -> dict:
         merged[key] = with_defaults(value, defaults[key]) if isinstance(value, dict) and isinstance(
             defaults.get(key), dict) else value
     return merged
+
+
+def file_fingerprint(path: Path) -> str | None:
+    """The SHA-256 of a file's bytes (None where there is no such file): what names its content
+    wherever it lies."""
+    path = Path(path)
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+
+
+def fingerprint_key(key: str) -> str:
+    """Where a record keeps, beside the path option `key`, the fingerprint of what it named."""
+    return f"{key}_fingerprint"
+
+
+def compared_by_content(requested: dict, recorded: dict, key: str, fingerprint: str | None) -> tuple[dict, dict]:
+    """(requested, recorded) as a rerun compares them, where `recorded` may hold, beside the path
+    option `key`, the fingerprint of what it named: what `requested[key]` names now (`fingerprint`)
+    is the same option when it holds the same content under another path (a run folder moved or
+    copied names its own files). The fingerprint itself is no option: dropped from `recorded`."""
+    recorded = dict(recorded)
+    held = recorded.pop(fingerprint_key(key), None)  # records written before it: their path alone
+    if held is not None and held == fingerprint:
+        requested = requested | {key: recorded[key]}
+    return requested, recorded

@@ -187,7 +187,8 @@ FULL_RECORD = dict(agent={}, obs_dim=10, action_low=[-1.0] * 8, action_high=[1.0
     (dict(), False, "has no agent.pt \\(its weights\\) beside its policy.json"),
     (dict(FULL_RECORD, algorithm="ppo"), True, "algorithm 'ppo' is not one of sac, mpo"),
     (dict(), True, "its policy.json lacks the key 'agent'"),
-    (dict(FULL_RECORD, encoder="/moved/encoder"), True, "the encoder '/moved/encoder', which is no encoder checkpoint"),
+    (dict(FULL_RECORD, encoder="/moved/encoder"), True,
+     "the encoder '/moved/encoder', which holds no encoder checkpoint of its weights"),
 ])
 @pytest.mark.parametrize("stage", ["evaluate", "collect"])
 def test_a_broken_trained_policy_folder_is_refused_before_anything_is_written(stage, change, weights, message,

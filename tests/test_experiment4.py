@@ -19,6 +19,7 @@ from maniskill_tactile.objects.splits import load_split
 from maniskill_tactile.pipeline.plan import build_plan, find_preset, load_preset, objects_of_seed
 from maniskill_tactile.evaluation.stats import wilson_interval
 from maniskill_tactile.pipeline.report import FILES, build_summary, compare, markdown
+from maniskill_tactile.train.policy import check_policy_folder
 
 TRAIN_STEPS = 40
 FIRST_RUN = "E_10_s0"
@@ -126,6 +127,35 @@ def test_a_finished_pipeline_reruns_nothing(killed_and_resumed):
     assert len(last) == 3 + 2 * len(RUNS)  # data, encoder, the baseline, then train + eval a run
 
 
+def test_a_copied_pipeline_folder_reruns_nothing_and_uses_its_own_encoder(killed_and_resumed, tmp_path):
+    """A run folder copied elsewhere (or moved: the copy's policies were saved in the original)
+    is the same run: nothing reruns, and each policy reads the copy's encoder."""
+    folder, out, _, _ = killed_and_resumed
+    copy = tmp_path / "elsewhere" / "run"
+    shutil.copytree(out, copy)
+    assert run_experiment4(Experiment4Config(preset=str(folder / "preset.json"), out=copy, dispatch="inline")) == 0
+    assert {record["action"] for record in invocations(copy)[-1].values()} == {"skipped"}
+    for name in RUNS:
+        assert check_policy_folder(copy / "train" / name / "policy")["encoder"] == (copy / "encoder").resolve()
+
+
+def test_a_policy_reads_only_the_encoder_it_was_trained_on(killed_and_resumed, tmp_path):
+    """Its folder moved alone, a policy reads the encoder where it lay; an encoder of other weights
+    at its place from the policy is passed over, and with none of its weights anywhere it is refused."""
+    _, out, _, _ = killed_and_resumed
+    moved = tmp_path / "a" / "b" / "c" / "policy"
+    shutil.copytree(out / "train" / FIRST_RUN / "policy", moved)
+    assert check_policy_folder(moved)["encoder"] == (out / "encoder").resolve()
+    record = json.loads((moved / "policy.json").read_text())
+    other = (moved / record["encoder_from_policy"]).resolve()
+    other.mkdir(parents=True)
+    (other / "encoder.pt").write_bytes((out / "encoder" / "encoder.pt").read_bytes() + b"other weights")
+    assert check_policy_folder(moved)["encoder"] == (out / "encoder").resolve()
+    (moved / "policy.json").write_text(json.dumps(record | {"encoder": str(tmp_path / "gone")}))
+    with pytest.raises(ValueError, match=r"holds no encoder checkpoint of its weights \(moved or deleted\?\)"):
+        check_policy_folder(moved)
+
+
 def test_a_finished_step_made_with_other_options_is_refused(killed_and_resumed, tmp_path):
     _, out, _, _ = killed_and_resumed
     preset = write_preset(tmp_path, pretrain=PRESET["pretrain"] | {"steps": 11})
@@ -181,6 +211,47 @@ def test_a_refused_run_comes_back_as_its_one_line(killed_and_resumed, tmp_path, 
     assert errors[0].startswith(f"mstactile: error: run {FIRST_RUN}: step train/{FIRST_RUN}: ")
     assert "made with other options (first difference: 'sac.hidden'" in errors[0]
     assert errors[1].startswith(f"mstactile: error: 1 run(s) failed ({FIRST_RUN})")
+
+
+class _Unpicklable(RuntimeError):
+    def __reduce__(self):
+        raise TypeError("this error does not pickle")
+
+
+class _Unrebuildable(RuntimeError):
+    """Pickles, but does not unpickle: its exception arguments are not its __init__'s."""
+
+    def __init__(self, finding: str, remedy: str):
+        super().__init__(f"{finding}; {remedy}")
+
+
+def _fail_or_double(item: int) -> int:
+    if item == 1:
+        raise _Unpicklable("Bad: 1 holds other options")
+    if item == 2:
+        raise ValueError("Bad: 2 is refused")
+    if item == 4:
+        raise _Unrebuildable("Bad: 4 holds other options", "give another --out")
+    return 2 * item
+
+
+def test_a_ray_task_comes_back_as_its_result_or_its_exception():
+    """Each task's result, its own exception (it pickles), or, for one that does not pickle, its
+    last line: what the pipeline prints for a failed run either way."""
+    ray = pytest.importorskip("ray")
+    from maniskill_tactile.pipeline.dispatch import ray_tasks
+
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # Ray's workers cannot import a test module
+    ray.init(num_cpus=1, include_dashboard=False)
+    try:
+        results = dict(ray_tasks(_fail_or_double, [0, 1, 2, 3, 4], 1))
+    finally:
+        ray.shutdown()
+    assert {k: v for k, v in results.items() if k in (0, 3)} == {0: 0, 3: 6}
+    assert type(results[2]) is ValueError and str(results[2]) == "Bad: 2 is refused"
+    for item, message in ((1, "Bad: 1 holds other options"), (4, "Bad: 4 holds other options; give another --out")):
+        assert type(results[item]) is RuntimeError and str(results[item]).endswith(message), results[item]
+        assert "\n" not in str(results[item])
 
 
 @pytest.mark.parametrize("changes, message", [

@@ -19,6 +19,7 @@ from torch import nn
 from maniskill_tactile.atomic import torch_save
 from maniskill_tactile.encoders.networks import ImageEncoder
 from maniskill_tactile.paths import load_torch_file
+from maniskill_tactile.records import file_fingerprint
 
 ENCODER_FILE, TRAIN_STATE_FILE = "encoder.pt", "train_state.pt"
 
@@ -83,6 +84,11 @@ class FrozenEncoder(nn.Module):
 
 def is_checkpoint(folder: Path) -> bool:
     return (Path(folder) / ENCODER_FILE).is_file()
+
+
+def encoder_fingerprint(folder: Path) -> str | None:
+    """What names an encoder wherever its folder lies: its weights file's fingerprint (None without one)."""
+    return file_fingerprint(Path(folder) / ENCODER_FILE)
 
 
 def load_encoder(path: str | Path, device: str | torch.device = "cpu") -> FrozenEncoder:

@@ -27,7 +27,8 @@ from maniskill_tactile.evaluation.workers import run_jobs
 from maniskill_tactile.paths import package_data
 from maniskill_tactile.presets import apply_preset, load_preset
 from maniskill_tactile.run_folder import DONE, FRESH, RESUMABLE, RunFolder, Status
-from maniskill_tactile.policies.record import POLICY_FILE
+from maniskill_tactile.policies.record import POLICY_FILE, policy_fingerprint
+from maniskill_tactile.records import compared_by_content, fingerprint_key
 from maniskill_tactile.policies.specs import policy_env_config, policy_loader, policy_tactile, policy_train_objects
 
 PROTOCOLS_DIR = package_data("maniskill_tactile.evaluation", "protocols")
@@ -50,6 +51,17 @@ class Evaluation:
         """What defines the episodes' results (a continued evaluation must match it)."""
         return dict(policy=self.cfg.policy, sets={s.name: list(s.objects) for s, _ in self.sets},
                     seeds=list(self.cfg.seeds), env=self.env.to_dict())
+
+    def written(self) -> dict:
+        """What evaluation.json holds: the record, and a trained policy's fingerprint beside its spec."""
+        fingerprint = policy_fingerprint(self.cfg.policy)
+        return self.record() | ({fingerprint_key("policy"): fingerprint} if fingerprint else {})
+
+    def compared(self) -> tuple[dict, dict]:
+        """(this evaluation's record, OUT's) as a rerun compares them: a trained policy of the weights
+        the evaluation recorded is the same policy wherever it lies (a moved or copied pipeline folder)."""
+        recorded = run_folder(self.out).recorded()
+        return compared_by_content(self.record(), recorded, "policy", policy_fingerprint(self.cfg.policy))
 
 
 def policy_name(spec: str) -> str:
@@ -110,7 +122,7 @@ def status(cfg: EvaluateConfig) -> Status:
     evaluation = prepare(cfg)
     state = _files_status(evaluation)
     if state == DONE:
-        run_folder(evaluation.out).refuse_other_options(evaluation.record())
+        run_folder(evaluation.out).refuse_other_options(*evaluation.compared())
     return state
 
 
@@ -163,8 +175,10 @@ def read_journal(path: Path) -> dict[tuple, dict]:
 def run_evaluate(cfg: EvaluateConfig) -> int:
     evaluation = prepare(cfg)
     cfg, out = evaluation.cfg, evaluation.out
-    run_folder(out).open(evaluation.record(), lambda: _files_status(evaluation), cfg.run.resume,
-                         cfg.run.overwrite)
+    folder = run_folder(out)
+    requested, recorded = evaluation.compared() if folder.holds_run() else (evaluation.record(), {})
+    folder.open(requested, lambda: _files_status(evaluation), cfg.run.resume, cfg.run.overwrite, lambda: recorded,
+                written=evaluation.written())
     journal = out / JOURNAL_FILE
     done = read_journal(journal)
     recordings = out / RECORDINGS_DIR if evaluation.ablations else None

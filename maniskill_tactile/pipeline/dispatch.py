@@ -71,16 +71,32 @@ def _ray(runs: list[TrainRun], workers: int, cpus_per_run: int, address: str | N
     else:
         ray.init(address=address)
     try:
-        task = ray.remote(num_cpus=cpus_per_run, max_retries=0)(train_and_evaluate)
-        pending = {task.remote(run): run for run in runs}
-        while pending:
-            [ref], _ = ray.wait(list(pending), num_returns=1)
-            run = pending.pop(ref)
-            try:
-                yield run, ray.get(ref)
-            except ray.exceptions.RayTaskError as exc:  # the run's own exception, without Ray's remote traceback
-                yield run, exc.cause if isinstance(exc.cause, BaseException) else exc.as_instanceof_cause()
-            except ray.exceptions.UnserializableException as exc:  # an error that does not pickle:
-                yield run, RuntimeError(str(exc).strip().splitlines()[-1])  # its last line, "Type: message"
+        yield from ray_tasks(train_and_evaluate, runs, cpus_per_run)
     finally:
         ray.shutdown()
+
+
+def ray_tasks(function, items: list, cpus_per_item: int) -> Iterator[tuple[object, object | BaseException]]:
+    """On a started Ray instance: `function(item)` as one task per item; yield (item, its result)
+    as each finishes, or (item, the exception it raised), as a worker process's would be."""
+    import ray
+
+    task = ray.remote(num_cpus=cpus_per_item, max_retries=0)(function)
+    pending = {task.remote(item): item for item in items}
+    while pending:
+        [ref], _ = ray.wait(list(pending), num_returns=1)
+        item = pending.pop(ref)
+        try:
+            yield item, ray.get(ref)
+        except ray.exceptions.RayTaskError as exc:
+            if isinstance(exc.cause, BaseException) and not isinstance(exc.cause, ray.exceptions.RayError):
+                yield item, exc.cause  # the item's own exception, without Ray's remote traceback
+            else:  # Ray's stand-in for an exception that did not pickle in the worker
+                yield item, _last_line(exc.cause or exc)
+        except ray.exceptions.UnserializableException as exc:  # one that pickled but does not unpickle here
+            yield item, _last_line(exc)
+
+
+def _last_line(exc: BaseException) -> RuntimeError:
+    """A Ray report of an exception it could not carry, as its last line: the original's "Type: message"."""
+    return RuntimeError(str(exc).strip().splitlines()[-1])

@@ -5,7 +5,9 @@ policy that acts from it."""
 import json
 from pathlib import Path
 
-POLICY_FILE = "policy.json"
+from maniskill_tactile.records import file_fingerprint
+
+POLICY_FILE, WEIGHTS_FILE = "policy.json", "agent.pt"
 
 
 def checkpoint_record(folder: str | None) -> dict:
@@ -22,3 +24,10 @@ def checkpoint_record(folder: str | None) -> dict:
         raise ValueError(f"{str(path)!r} lacks the key {missing[0]!r}; a trained policy's {POLICY_FILE} "
                          "has algorithm, env, encoder and train_objects")
     return record
+
+
+def policy_fingerprint(spec: str) -> str | None:
+    """What names a trained policy (`checkpoint:DIR`) wherever its folder lies: its weights file's
+    fingerprint; None for the other policy kinds, and where DIR holds no weights."""
+    prefix, _, folder = spec.partition(":")
+    return file_fingerprint(Path(folder) / WEIGHTS_FILE) if prefix == "checkpoint" and folder else None

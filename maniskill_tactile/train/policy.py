@@ -1,8 +1,9 @@
 """A trained policy's folder, and the policy that acts from it in a plain TactileGrasp-v1 env.
 
 DIR/policy.json   the algorithm and its config, the training EnvConfig and objects, the encoder
-                  folder (image mode) or null (state mode), whether image mode's input has the
-                  object pose, the action box, the env steps trained
+                  folder (image mode: its path, its path from DIR and its weights' fingerprint) or
+                  null (state mode), whether image mode's input has the object pose, the action
+                  box, the env steps trained
 DIR/agent.pt      the agent's state_dict (networks, optimizers: what `mstactile train` writes)
 
 `mstactile evaluate --policy checkpoint:DIR` and `mstactile collect --policy checkpoint:DIR` load it.
@@ -11,6 +12,7 @@ DIR/agent.pt      the agent's state_dict (networks, optimizers: what `mstactile 
 from __future__ import annotations
 
 import dataclasses
+import os
 from pathlib import Path
 
 import numpy as np
@@ -19,12 +21,12 @@ import torch
 from maniskill_tactile.atomic import torch_save, write_json
 from maniskill_tactile.config import EnvConfig, check_policy_input
 from maniskill_tactile.paths import load_torch_file
-from maniskill_tactile.policies.record import POLICY_FILE, checkpoint_record
+from maniskill_tactile.policies.record import POLICY_FILE, WEIGHTS_FILE, checkpoint_record
+from maniskill_tactile.records import fingerprint_key
 from maniskill_tactile.train.mpo import MPOAgent, MPOConfig
 from maniskill_tactile.train.observation import PolicyInput
 from maniskill_tactile.train.sac import SACAgent, SACConfig
 
-WEIGHTS_FILE = "agent.pt"
 ALGORITHMS = {"sac": (SACConfig, SACAgent), "mpo": (MPOConfig, MPOAgent)}
 
 
@@ -38,13 +40,37 @@ def build_agent(algorithm: str, obs_dim: int, action_dim: int, options: dict, de
 def save_policy(folder: Path, algorithm: str, agent, agent_config, env_config: EnvConfig, encoder: Path | None,
                 object_pose_input: bool, obs_dim: int, action_low: np.ndarray, action_high: np.ndarray,
                 env_steps: int):
+    from maniskill_tactile.encoders.checkpoint import encoder_fingerprint
+
     folder.mkdir(parents=True, exist_ok=True)
     torch_save(agent.state_dict(), folder / WEIGHTS_FILE)
     record = dict(algorithm=algorithm, agent=dataclasses.asdict(agent_config), env=env_config.to_dict(),
                   train_objects=list(env_config.object_ids), encoder=str(Path(encoder).resolve()) if encoder else None,
                   object_pose_input=object_pose_input, obs_dim=obs_dim, action_low=action_low.tolist(),
                   action_high=action_high.tolist(), env_steps=env_steps)
+    if encoder:
+        record |= {"encoder_from_policy": os.path.relpath(Path(encoder).resolve(), folder.resolve()),
+                   fingerprint_key("encoder"): encoder_fingerprint(encoder)}
     write_json(folder / POLICY_FILE, record)
+
+
+def policy_encoder(folder: Path, record: dict) -> Path | None:
+    """The encoder folder of the policy in `folder` (None: state mode): where it lies from the
+    policy folder, so that a moved or copied pipeline folder uses its own, else where it lay when
+    the policy was saved; either only if it holds the weights the policy was trained on.
+    ValueError when neither does."""
+    from maniskill_tactile.encoders.checkpoint import encoder_fingerprint
+
+    if not record["encoder"]:
+        return None
+    places = [folder / record["encoder_from_policy"]] if "encoder_from_policy" in record else []
+    wanted = record.get(fingerprint_key("encoder"))  # policies saved before it: any encoder checkpoint there
+    for place in [*places, Path(record["encoder"])]:
+        found = encoder_fingerprint(place)
+        if found is not None and wanted in (None, found):
+            return place.resolve()
+    raise ValueError(f"the trained policy {str(folder)!r} reads its images through the encoder "
+                     f"{record['encoder']!r}, which holds no encoder checkpoint of its weights (moved or deleted?)")
 
 
 class TrainedPolicy:
@@ -67,9 +93,8 @@ class TrainedPolicy:
 def check_policy_folder(folder: str | Path) -> dict:
     """The policy.json of a trained policy's folder, checked as far as it can be without an env:
     its weights file, algorithm, sizes and encoder folder (a worker would fail on them later,
-    after a collection or evaluation has started). ValueError naming what is wrong."""
-    from maniskill_tactile.encoders.checkpoint import is_checkpoint
-
+    after a collection or evaluation has started), with `encoder` the folder found
+    (`policy_encoder`). ValueError naming what is wrong."""
     folder = Path(folder)
     record = checkpoint_record(str(folder))
     where = f"the trained policy {str(folder)!r}"
@@ -80,9 +105,7 @@ def check_policy_folder(folder: str | Path) -> dict:
     missing = [key for key in ("agent", "obs_dim", "action_low", "action_high", "encoder") if key not in record]
     if missing:
         raise ValueError(f"{where}: its {POLICY_FILE} lacks the key {missing[0]!r}")
-    if record["encoder"] and not is_checkpoint(Path(record["encoder"])):
-        raise ValueError(f"{where} reads its images through the encoder {record['encoder']!r}, "
-                         "which is no encoder checkpoint (moved or deleted?)")
+    record["encoder"] = policy_encoder(folder, record)
     return record
 
 

@@ -23,7 +23,7 @@ from maniskill_tactile.config import EnvConfig, EnvOptions, check_all, deferred_
 from maniskill_tactile.paths import load_torch_file, package_data
 from maniskill_tactile.policies.record import POLICY_FILE
 from maniskill_tactile.presets import load_preset, option_names, with_preset
-from maniskill_tactile.records import first_difference, with_defaults
+from maniskill_tactile.records import compared_by_content, fingerprint_key, first_difference, with_defaults
 from maniskill_tactile.run_folder import DONE, FRESH, RESUMABLE, RunFolder, Status, content
 from maniskill_tactile.train.config import AGENT_CONFIGS as ALGORITHMS
 from maniskill_tactile.train.config import CHECKPOINT_FILE, LoopConfig, MPOConfig, SACConfig, TrainRunOptions
@@ -85,6 +85,20 @@ class TrainConfig:
         options, its algorithm's alone (the other's are refused: `check_algorithm_options`)."""
         data = content(self) | dict(env=self.env.to_dict())
         return {key: value for key, value in data.items() if key not in other_algorithms(self.algorithm)}
+
+    def written(self) -> dict:
+        """What run.json holds: the record, and the encoder's fingerprint beside its path."""
+        from maniskill_tactile.encoders.checkpoint import encoder_fingerprint
+
+        return self.record() | ({fingerprint_key("encoder"): encoder_fingerprint(self.encoder)} if self.encoder else {})
+
+    def compared(self, out: Path) -> tuple[dict, dict]:
+        """(this config's record, OUT's) as a resume compares them: an encoder of the weights the run
+        recorded is the same encoder wherever it lies (a moved or copied pipeline folder names its own)."""
+        from maniskill_tactile.encoders.checkpoint import encoder_fingerprint
+
+        now = encoder_fingerprint(self.encoder) if self.encoder is not None else None
+        return compared_by_content(self.record(), TrainConfig.recorded(out), "encoder", now)
 
     @staticmethod
     def recorded(out: Path) -> dict:
@@ -201,7 +215,7 @@ def status(cfg: TrainConfig) -> Status:
     steps = trained_steps(out)
     if steps is None:
         return FRESH
-    run_folder(out).refuse_other_options(cfg.record(), TrainConfig.recorded(out))
+    run_folder(out).refuse_other_options(*cfg.compared(out))
     if steps < cfg.run.total_steps or not (out / POLICY_FOLDER / POLICY_FILE).is_file():
         return RESUMABLE
     return DONE
@@ -216,10 +230,10 @@ def prepare_out(cfg: TrainConfig) -> TrainConfig:
     """The output folder made ready (checked before any env starts); the config to run: a
     `--resume` of a run killed before its first checkpoint starts it over, as nothing of it can
     be continued."""
-    run = cfg.run
-    started_from = run_folder(run.out).open(
-        cfg.record(), lambda: RESUMABLE if (run.out / CHECKPOINT_FILE).is_file() else FRESH, run.resume,
-        run.overwrite, lambda: TrainConfig.recorded(run.out))
+    run, folder = cfg.run, run_folder(cfg.run.out)
+    requested, recorded = cfg.compared(run.out) if folder.holds_run() else (cfg.record(), {})
+    started_from = folder.open(requested, lambda: RESUMABLE if (run.out / CHECKPOINT_FILE).is_file() else FRESH,
+                               run.resume, run.overwrite, lambda: recorded, written=cfg.written())
     if started_from == FRESH and run.resume:
         cfg = dataclasses.replace(cfg, run=dataclasses.replace(run, resume=False))
     return cfg
