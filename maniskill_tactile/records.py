@@ -45,6 +45,12 @@ def fingerprint_key(key: str) -> str:
     return f"{key}_fingerprint"
 
 
+def with_fingerprint(record: dict, key: str, fingerprint: str | None) -> dict:
+    """`record` as written, with the fingerprint of what its path option `key` names beside it
+    (none to add: `record` as it is); `compared_by_content` reads it back."""
+    return record | {fingerprint_key(key): fingerprint} if fingerprint else record
+
+
 def compared_by_content(requested: dict, recorded: dict, key: str, fingerprint: str | None) -> tuple[dict, dict]:
     """(requested, recorded) as a rerun compares them, where `recorded` may hold, beside the path
     option `key`, the fingerprint of what it named: what `requested[key]` names now (`fingerprint`)

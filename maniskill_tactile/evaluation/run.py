@@ -28,7 +28,7 @@ from maniskill_tactile.paths import package_data
 from maniskill_tactile.presets import apply_preset, load_preset
 from maniskill_tactile.run_folder import DONE, FRESH, RESUMABLE, RunFolder, Status
 from maniskill_tactile.policies.record import POLICY_FILE, policy_fingerprint
-from maniskill_tactile.records import compared_by_content, fingerprint_key
+from maniskill_tactile.records import compared_by_content, with_fingerprint
 from maniskill_tactile.policies.specs import policy_env_config, policy_loader, policy_tactile, policy_train_objects
 
 PROTOCOLS_DIR = package_data("maniskill_tactile.evaluation", "protocols")
@@ -54,8 +54,7 @@ class Evaluation:
 
     def written(self) -> dict:
         """What evaluation.json holds: the record, and a trained policy's fingerprint beside its spec."""
-        fingerprint = policy_fingerprint(self.cfg.policy)
-        return self.record() | ({fingerprint_key("policy"): fingerprint} if fingerprint else {})
+        return with_fingerprint(self.record(), "policy", policy_fingerprint(self.cfg.policy))
 
     def compared(self) -> tuple[dict, dict]:
         """(this evaluation's record, OUT's) as a rerun compares them: a trained policy of the weights

@@ -22,7 +22,7 @@ from maniskill_tactile.atomic import torch_save, write_json
 from maniskill_tactile.config import EnvConfig, check_policy_input
 from maniskill_tactile.paths import load_torch_file
 from maniskill_tactile.policies.record import POLICY_FILE, WEIGHTS_FILE, checkpoint_record
-from maniskill_tactile.records import fingerprint_key
+from maniskill_tactile.records import fingerprint_key, with_fingerprint
 from maniskill_tactile.train.mpo import MPOAgent, MPOConfig
 from maniskill_tactile.train.observation import PolicyInput
 from maniskill_tactile.train.sac import SACAgent, SACConfig
@@ -49,8 +49,8 @@ def save_policy(folder: Path, algorithm: str, agent, agent_config, env_config: E
                   object_pose_input=object_pose_input, obs_dim=obs_dim, action_low=action_low.tolist(),
                   action_high=action_high.tolist(), env_steps=env_steps)
     if encoder:
-        record |= {"encoder_from_policy": os.path.relpath(Path(encoder).resolve(), folder.resolve()),
-                   fingerprint_key("encoder"): encoder_fingerprint(encoder)}
+        from_policy = os.path.relpath(Path(encoder).resolve(), folder.resolve())
+        record = with_fingerprint(record | {"encoder_from_policy": from_policy}, "encoder", encoder_fingerprint(encoder))
     write_json(folder / POLICY_FILE, record)
 
 

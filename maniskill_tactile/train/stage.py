@@ -23,7 +23,7 @@ from maniskill_tactile.config import EnvConfig, EnvOptions, check_all, deferred_
 from maniskill_tactile.paths import load_torch_file, package_data
 from maniskill_tactile.policies.record import POLICY_FILE
 from maniskill_tactile.presets import load_preset, option_names, with_preset
-from maniskill_tactile.records import compared_by_content, fingerprint_key, first_difference, with_defaults
+from maniskill_tactile.records import compared_by_content, first_difference, with_defaults, with_fingerprint
 from maniskill_tactile.run_folder import DONE, FRESH, RESUMABLE, RunFolder, Status, content
 from maniskill_tactile.train.config import AGENT_CONFIGS as ALGORITHMS
 from maniskill_tactile.train.config import CHECKPOINT_FILE, LoopConfig, MPOConfig, SACConfig, TrainRunOptions
@@ -86,19 +86,20 @@ class TrainConfig:
         data = content(self) | dict(env=self.env.to_dict())
         return {key: value for key, value in data.items() if key not in other_algorithms(self.algorithm)}
 
-    def written(self) -> dict:
-        """What run.json holds: the record, and the encoder's fingerprint beside its path."""
+    def encoder_weights(self) -> str | None:
+        """The fingerprint of the encoder's weights (None: state mode, no encoder)."""
         from maniskill_tactile.encoders.checkpoint import encoder_fingerprint
 
-        return self.record() | ({fingerprint_key("encoder"): encoder_fingerprint(self.encoder)} if self.encoder else {})
+        return encoder_fingerprint(self.encoder) if self.encoder is not None else None
+
+    def written(self) -> dict:
+        """What run.json holds: the record, and the encoder's fingerprint beside its path."""
+        return with_fingerprint(self.record(), "encoder", self.encoder_weights())
 
     def compared(self, out: Path) -> tuple[dict, dict]:
         """(this config's record, OUT's) as a resume compares them: an encoder of the weights the run
         recorded is the same encoder wherever it lies (a moved or copied pipeline folder names its own)."""
-        from maniskill_tactile.encoders.checkpoint import encoder_fingerprint
-
-        now = encoder_fingerprint(self.encoder) if self.encoder is not None else None
-        return compared_by_content(self.record(), TrainConfig.recorded(out), "encoder", now)
+        return compared_by_content(self.record(), TrainConfig.recorded(out), "encoder", self.encoder_weights())
 
     @staticmethod
     def recorded(out: Path) -> dict:
