@@ -91,6 +91,24 @@ def test_actions_are_mapped_to_the_env_bounds_and_stored_normalized(tmp_path):
     np.testing.assert_allclose(np.sort(stored), np.sort(-1 + 2 * (actions + 2) / 5), atol=1e-5)
 
 
+@pytest.mark.parametrize("random_actions", [True, False])
+def test_before_learning_starts_the_actions_are_random_or_the_agents_own(tmp_path, random_actions):
+    """An actor that always gives 0.5 (pre-tanh, std ~0): with `random_actions` off every stored
+    action is its tanh(0.5); on, they spread uniformly over [-1, 1]."""
+    env = sync_env(1, env_id="reach")
+    agent, replay = make_run(env)
+    with torch.no_grad():
+        last = agent.actor.net[-1]
+        last.weight.zero_()
+        last.bias.copy_(torch.tensor([0.5, -20.0]))
+    train(env, agent, replay, *quick(tmp_path, total_steps=100, learning_starts=100, random_actions=random_actions))
+    stored = replay.state_dict()["action"][:, 0]
+    if random_actions:
+        assert stored.min() < -0.8 and stored.max() > 0.8
+    else:
+        np.testing.assert_allclose(stored, np.tanh(0.5), atol=1e-5)
+
+
 def test_next_step_autoreset_stores_no_reset_step(tmp_path):
     """Episodes of 5 steps: with next-step autoreset every 6th step is a reset and stores nothing."""
     env = sync_env(2, mode=AutoresetMode.NEXT_STEP, env_id="reach")

@@ -163,6 +163,40 @@ def test_bc_pretraining_fits_the_demo_actions_and_moves_only_the_actor():
     assert agent.pretrain(lambda: batch) == {}
 
 
+@pytest.mark.parametrize("spread", [0.05, 0.2, 0.6])
+def test_the_spread_fit_gives_the_actor_the_demos_spread(spread):
+    """Demo actions tanh(f(obs) + spread * noise), fresh rows each batch: with `bc_fit_spread` the
+    actor's std (pre-tanh) ends near the demos' spread around its fit (the noise's and the fit's
+    own error); without it the std stays where the untrained head put it. The mean is the same
+    fit either way, bit for bit."""
+    generator = torch.Generator()
+
+    def demo_rows():
+        obs = torch.randn((256, 4), generator=generator)
+        action = torch.tanh(0.5 * obs[:, :2] + spread * torch.randn((256, 2), generator=generator))
+        return random_batch(size=256)._replace(obs=obs, action=action, demo=torch.ones(256, dtype=torch.bool))
+
+    stds, means = {}, {}
+    for fit_spread in (True, False):
+        generator.manual_seed(1)
+        torch.manual_seed(0)
+        agent = SACAgent(4, 2, SACConfig(hidden=[32, 32], bc_pretrain_steps=3000, bc_fit_spread=fit_spread))
+        logs = agent.pretrain(demo_rows)
+        assert ("bc_spread_loss" in logs) == ("target_entropy" in logs) == fit_spread
+        generator.manual_seed(2)
+        probe = demo_rows()
+        mean, log_std = agent.actor.net(probe.obs).chunk(2, -1)
+        assert (mean - 0.5 * probe.obs[:, :2]).abs().mean() < 0.15
+        stds[fit_spread], means[fit_spread] = log_std.exp().median().item(), mean
+        fit_entropy = -agent.actor(probe.obs)[1].mean().item()
+        assert agent.target_entropy == (pytest.approx(fit_entropy, abs=0.2) if fit_spread else -2.0)
+    assert torch.equal(means[True], means[False])
+    around_the_fit = (torch.atanh(probe.action) - means[True]).pow(2).mean().sqrt().item()
+    assert 0.9 * spread < around_the_fit < spread + 0.05
+    assert stds[True] == pytest.approx(around_the_fit, rel=0.25), stds
+    assert not stds[False] == pytest.approx(around_the_fit, rel=0.25), stds
+
+
 def test_the_critic_warmup_learns_the_fit_policys_value_and_holds_the_actor():
     """Terminal transitions (discount 0) whose reward is the demo row's own: after the warm-up the
     critics give each demo action about its reward; the actor is what the fit left."""

@@ -194,6 +194,7 @@ def test_image_mode_with_the_object_pose_keeps_it_beside_the_embeddings(tiny_enc
     (["--sac.bc-weight", "1", "--demo-episodes", "0"], "--sac.bc-weight=1 clones demos: --demo-episodes=0 must be > 0"),
     (["--sac.critic-warmup-steps", "5"], "--sac.critic-warmup-steps=5 warms the critics up on the fit policy"),
     (["--sac.critic-warmup-steps", "-1"], "--sac.critic-warmup-steps=-1 is not allowed; it must be >= 0"),
+    (["--sac.bc-fit-spread"], "--sac.bc-fit-spread fits the spread in the BC steps: --sac.bc-pretrain-steps must be > 0"),
     *([(["--sim-backend", "physx_cuda"], "--sim-backend=physx_cuda needs a CUDA GPU")]
       if not torch.cuda.is_available() else []),
 ])

@@ -48,7 +48,8 @@ class SACConfig:
     init_alpha: float = 1.0
     """initial entropy temperature"""
     target_entropy: float | None = None
-    """entropy the temperature aims at; None: -action_dim"""
+    """entropy the temperature aims at; None: -action_dim, or with `bc_fit_spread` the fit's own
+    entropy on demo states"""
     tau: float = 0.005
     """polyak rate of the target critics"""
     n_step: int = 1
@@ -64,6 +65,11 @@ class SACConfig:
     the first online update (DAPG's and Nair et al.'s BC initialization; 0: none)"""
     bc_pretrain_lr: float = 1e-3
     """learning rate of those steps (their own Adam, dropped after them)"""
+    bc_fit_spread: bool = False
+    """the BC steps also fit the actor's spread (its log std, by the Gaussian likelihood of the demo
+    actions around the fitted mean, held), so that online exploration starts at the demos' spread
+    around the fit: left untrained, the std head starts near 1 in pre-tanh units, and that noise on
+    every joint target takes a fit arm far off its path"""
     critic_warmup_steps: int = 0
     """after the fit, updates of the critics alone on batches of demo rows, the actor held: the
     critics first learn the fit policy's value, so the first online actor steps follow a critic
@@ -150,7 +156,10 @@ class TrainRunOptions(RunOptions):
 @dataclass
 class LoopConfig:
     learning_starts: int = 5_000
-    """env steps of uniformly random actions before the first gradient update"""
+    """env steps before the first gradient update (of uniformly random actions with `random_actions`)"""
+    random_actions: bool = True
+    """uniformly random actions before `learning_starts` (SAC's warm-up); off: the agent's own
+    from the first step, for an agent already fit to demos, whose own actions explore near them"""
     updates_per_step: float = 1.0
     """gradient updates per env step (a vector step of E envs gets E times this)"""
     batch_size: int = 256

@@ -1,7 +1,7 @@
 """The off-policy training loop: any gymnasium vector env with a flat Box observation and Box action.
 
 Per vector step: the agent picks actions for every env (uniformly random ones before
-`learning_starts`), the envs are sent them, the gradient updates run, and then the step's
+`learning_starts`, unless `random_actions` is off), the envs are sent them, the gradient updates run, and then the step's
 results are collected and stored. With an AsyncVectorEnv the env processes simulate while this
 process learns (step_async ... step_wait); a sync vector env just runs the two in sequence, in
 the same order, so both give the same run.
@@ -101,7 +101,7 @@ def train(env: gym.vector.VectorEnv, agent: Agent, replay: ReplayBuffer, cfg: Lo
     losses: dict[str, float] = {}
 
     while counters["env_steps"] < run.total_steps:
-        if counters["env_steps"] < cfg.learning_starts:
+        if cfg.random_actions and counters["env_steps"] < cfg.learning_starts:
             action = rng.uniform(-1, 1, (num_envs, len(low))).astype(np.float32)
         else:
             action = agent.act(torch.from_numpy(obs).to(device)).cpu().numpy()

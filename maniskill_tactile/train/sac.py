@@ -33,6 +33,9 @@ from maniskill_tactile.train.config import SACConfig
 from maniskill_tactile.train.networks import CriticEnsemble, adam, mlp
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # SB3's bounds
+# A demo action at the bound (a fully open gripper) has an infinite pre-tanh value; the spread fit
+# reads it as this one instead (atanh 0.999 = 3.8).
+SATURATED_ACTION = 0.999
 
 
 def overlaps_halves(cfg: "SACConfig", device: str | torch.device) -> bool:
@@ -51,6 +54,15 @@ def squared_error(mean_action: torch.Tensor, demo_action: torch.Tensor) -> torch
     return ((mean_action - demo_action) ** 2).sum(-1)
 
 
+def spread_loss(mean: torch.Tensor, log_std: torch.Tensor, demo_action: torch.Tensor) -> torch.Tensor:
+    """(B, A) pre-tanh mean and log std, (B, A) demo actions in (-1, 1) -> (B,): the negative log
+    likelihood, up to a constant, of the demo actions' pre-tanh values under N(mean, std), summed
+    over action dims. Only the std learns from it: the mean is held (the squared error fits it)."""
+    log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+    pre_tanh = torch.atanh(demo_action.clamp(-SATURATED_ACTION, SATURATED_ACTION))
+    return (0.5 * ((pre_tanh - mean.detach()) / log_std.exp()) ** 2 + log_std).sum(-1)
+
+
 class SquashedGaussianActor(nn.Module):
     """tanh(Gaussian) over normalized actions; mean and log std from one MLP."""
 
@@ -62,6 +74,13 @@ class SquashedGaussianActor(nn.Module):
         """-> (action in (-1, 1), its log density)."""
         action, log_prob, _ = self.sample(obs, deterministic)
         return action, log_prob
+
+    def spread_head(self, features: torch.Tensor) -> torch.Tensor:
+        """The log std from the last hidden layer's features: the output layer's log-std rows alone,
+        so a loss on it moves neither the mean nor the layers below."""
+        output = self.net[-1]
+        action_dim = output.out_features // 2
+        return F.linear(features, output.weight[action_dim:], output.bias[action_dim:])
 
     def mean_action(self, obs: torch.Tensor) -> torch.Tensor:
         """-> the deterministic action tanh(mean), without the log density `sample` also computes."""
@@ -127,17 +146,28 @@ class SACAgent:
 
     def pretrain(self, demo_batches: Callable[[], Batch]) -> dict[str, float]:
         """`cfg.bc_pretrain_steps` actor steps on the BC loss of `demo_batches()` (every row a demo's),
-        the Q-filter off: no critic has learned yet; then `cfg.critic_warmup_steps` critic updates on
+        the Q-filter off: no critic has learned yet (with `cfg.bc_fit_spread`, the spread's loss
+        too); then `cfg.critic_warmup_steps` critic updates on
         them with the actor held. -> the last steps' losses (nothing when no steps)."""
         optimizer = adam(self.actor.parameters(), lr=self.cfg.bc_pretrain_lr)
         logs = {}
         for _ in range(self.cfg.bc_pretrain_steps):
             batch = demo_batches()
-            bc_loss = squared_error(self.actor.mean_action(batch.obs), batch.action).mean()
+            features = self.actor.net[:-1](batch.obs)
+            mean = self.actor.net[-1](features).chunk(2, dim=-1)[0]
+            loss = bc_loss = squared_error(torch.tanh(mean), batch.action).mean()
+            if self.cfg.bc_fit_spread:
+                logs["bc_spread_loss"] = spread_loss(mean, self.actor.spread_head(features.detach()), batch.action).mean()
+                loss = loss + logs["bc_spread_loss"]
             optimizer.zero_grad()
-            bc_loss.backward()
+            loss.backward()
             optimizer.step()
-            logs["bc_pretrain_loss"] = bc_loss
+            logs["bc_pretrain_loss"] = bc_loss.detach()
+        if self.cfg.bc_fit_spread and self.cfg.bc_pretrain_steps and self.cfg.target_entropy is None:
+            # -action_dim would have the temperature widen a fit far beyond the demos' spread
+            with torch.no_grad():
+                self.target_entropy = -self.actor(demo_batches().obs)[1].mean().item()
+            logs["target_entropy"] = torch.tensor(self.target_entropy)
         alpha = self.log_alpha.exp().detach()
         for _ in range(self.cfg.critic_warmup_steps):
             batch = demo_batches()
@@ -198,12 +228,13 @@ class SACAgent:
     def state_dict(self) -> dict:
         modules = ("actor", "critic", "target_critic", "actor_optimizer", "critic_optimizer", "alpha_optimizer")
         return {name: getattr(self, name).state_dict() for name in modules} | dict(
-            log_alpha=self.log_alpha.detach().clone(), num_updates=self.num_updates)
+            log_alpha=self.log_alpha.detach().clone(), num_updates=self.num_updates,
+            target_entropy=self.target_entropy)
 
     def load_state_dict(self, state: dict) -> None:
         for name, value in state.items():
-            if name == "num_updates":
-                self.num_updates = value
+            if name in ("num_updates", "target_entropy"):
+                setattr(self, name, value)
             elif name == "log_alpha":
                 with torch.no_grad():
                     self.log_alpha.copy_(value)

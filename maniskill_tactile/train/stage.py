@@ -189,6 +189,8 @@ def check_options(cfg: TrainConfig) -> None:
     if cfg.algorithm == "sac" and cfg.sac.critic_warmup_steps and not cfg.sac.bc_pretrain_steps:
         raise ValueError(f"--sac.critic-warmup-steps={cfg.sac.critic_warmup_steps} warms the critics up on the "
                          f"fit policy: --sac.bc-pretrain-steps must be > 0")
+    if cfg.algorithm == "sac" and cfg.sac.bc_fit_spread and not cfg.sac.bc_pretrain_steps:
+        raise ValueError("--sac.bc-fit-spread fits the spread in the BC steps: --sac.bc-pretrain-steps must be > 0")
     if cfg.algorithm == "sac" and cfg.sac.bc_weight and not cfg.demo_episodes:
         raise ValueError(f"--sac.bc-weight={cfg.sac.bc_weight:g} clones demos: --demo-episodes={cfg.demo_episodes} "
                          "must be > 0")
