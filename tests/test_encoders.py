@@ -300,7 +300,8 @@ def test_pretrained_position_probe_beats_random_init_on_heldout_episodes(tmp_pat
     assert run_pretrain(cfg) == 0
     probes = json.loads((tmp_path / "ck" / "metrics.json").read_text())["probes"]
     pretrained, random_init = probes["pretrained"]["validation"], probes["random_init"]["validation"]
-    # the issue's bar: it beats random init (R^2 is against the 6 validation episodes' own mean,
-    # so both are low; the error in mm ranks them more robustly)
-    assert pretrained["position_r2"] > random_init["position_r2"]
+    # the issue's bar: it beats random init. Not by R^2: it is against the 6 validation episodes'
+    # own mean, below 0 for every feature set here, and its order flips between runs of this
+    # test; the error in mm and the contact accuracy rank them robustly.
     assert pretrained["position_error_mm"] < random_init["position_error_mm"] - 10.0
+    assert pretrained["contact_accuracy"] > random_init["contact_accuracy"] + 0.1
