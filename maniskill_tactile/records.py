@@ -53,11 +53,15 @@ def with_fingerprint(record: dict, key: str, fingerprint: str | None) -> dict:
 
 def compared_by_content(requested: dict, recorded: dict, key: str, fingerprint: str | None) -> tuple[dict, dict]:
     """(requested, recorded) as a rerun compares them, where `recorded` may hold, beside the path
-    option `key`, the fingerprint of what it named: what `requested[key]` names now (`fingerprint`)
+    option `key`, the fingerprint of what it named. What `requested[key]` names now (`fingerprint`)
     is the same option when it holds the same content under another path (a run folder moved or
-    copied names its own files). The fingerprint itself is no option: dropped from `recorded`."""
+    copied names its own files), and another option when its content changed under the same path
+    (a policy trained further, an encoder pretrained again): then the fingerprints are what differs.
+    A record written before the fingerprints is compared by its path alone."""
     recorded = dict(recorded)
-    held = recorded.pop(fingerprint_key(key), None)  # records written before it: their path alone
-    if held is not None and held == fingerprint:
-        requested = requested | {key: recorded[key]}
-    return requested, recorded
+    held = recorded.pop(fingerprint_key(key), None)
+    if held is None:
+        return requested, recorded
+    if held == fingerprint:
+        return requested | {key: recorded[key]}, recorded
+    return requested | {fingerprint_key(key): fingerprint}, recorded | {fingerprint_key(key): held}

@@ -19,17 +19,23 @@ def test_first_difference(recorded, requested, expected):
     assert first_difference(recorded, requested) == expected
 
 
-@pytest.mark.parametrize("held, now, differs", [
-    ("abc", "abc", None),  # the same content elsewhere: the same option
-    ("abc", "xyz", "encoder"),  # other content: the path differs, and is named
-    ("abc", None, "encoder"),  # nothing there now
-    (None, "abc", "encoder"),  # a record of before the fingerprints: its path alone
+@pytest.mark.parametrize("held, now, path, differs", [
+    ("abc", "abc", "/new/run/encoder", None),  # the same content elsewhere: the same option
+    ("abc", "abc", "/old/run/encoder", None),
+    ("abc", "xyz", "/new/run/encoder", "encoder"),  # other content elsewhere: the path is named first
+    ("abc", "xyz", "/old/run/encoder", "encoder_fingerprint"),  # other content under the same path
+    ("abc", None, "/new/run/encoder", "encoder"),  # nothing there now
+    ("abc", None, "/old/run/encoder", "encoder_fingerprint"),
+    (None, "abc", "/new/run/encoder", "encoder"),  # a record of before the fingerprints: its path alone
+    (None, "abc", "/old/run/encoder", None),
 ])
-def test_a_path_option_is_compared_by_the_content_it_names(held, now, differs):
+def test_a_path_option_is_compared_by_the_content_it_names(held, now, path, differs):
     recorded = {"encoder": "/old/run/encoder", "steps": 3} | ({"encoder_fingerprint": held} if held else {})
-    requested, compared = compared_by_content({"encoder": "/new/run/encoder", "steps": 3}, recorded, "encoder", now)
-    assert "encoder_fingerprint" not in compared and compared["encoder"] == "/old/run/encoder"
+    requested, compared = compared_by_content({"encoder": path, "steps": 3}, recorded, "encoder", now)
+    assert compared["encoder"] == "/old/run/encoder" and compared["steps"] == 3
     assert first_difference(compared, requested) == differs
+    if differs is None:
+        assert "encoder_fingerprint" not in compared  # the fingerprint is no option of its own
 
 
 def test_a_file_fingerprint_is_its_content_wherever_it_lies(tmp_path):

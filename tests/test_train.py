@@ -172,6 +172,26 @@ def test_image_mode_with_the_object_pose_keeps_it_beside_the_embeddings(tiny_enc
     env.close()
 
 
+def test_an_evaluation_of_a_policy_retrained_in_place_is_not_resumed(tmp_path, capsys):
+    """`evaluate --resume` compares a checkpoint policy by its weights, not its path: after the
+    folder's weights changed (trained further, here the RL policy copied over its fit), the old
+    episodes are another policy's, so the folder is refused and left as it was."""
+    assert train(tmp_path / "run", "--sac.bc-weight", "1", "--sac.bc-pretrain-steps", "5") == 0
+    fit, evaluation = tmp_path / "run" / "policy_fit", tmp_path / "eval"
+    args = ["evaluate", "--policy", f"checkpoint:{fit}", "--sets", "seen", "--episodes-per-object", "1",
+            "--videos", "0", "--tactile-ablation", "off", "--out", str(evaluation)]
+    assert main(args) == 0
+    assert main([*args, "--resume"]) == 0  # the same weights: nothing to run, resumed
+    before = {path.name: path.read_bytes() for path in evaluation.iterdir() if path.is_file()}
+    (fit / "agent.pt").write_bytes((tmp_path / "run" / "policy" / "agent.pt").read_bytes())
+    capsys.readouterr()
+    assert main([*args, "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "holds an evaluation made with other options (first difference: 'policy_fingerprint'" in err, err
+    assert len(err.strip().splitlines()) == 1
+    assert {path.name: path.read_bytes() for path in evaluation.iterdir() if path.is_file()} == before
+
+
 @pytest.mark.parametrize("args,message", [
     (["--algorithm", "ppo"], "--algorithm='ppo' is not allowed"),
     (["--object-pose-input"], "--object-pose-input is for image mode (with --encoder)"),

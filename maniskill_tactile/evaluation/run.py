@@ -58,8 +58,10 @@ class Evaluation:
 
     def compared(self) -> tuple[dict, dict]:
         """(this evaluation's record, OUT's) as a rerun compares them: a trained policy of the weights
-        the evaluation recorded is the same policy wherever it lies (a moved or copied pipeline folder)."""
-        recorded = run_folder(self.out).recorded()
+        the evaluation recorded is the same policy wherever it lies (a moved or copied pipeline folder).
+        OUT holding no evaluation: its record is empty."""
+        folder = run_folder(self.out)
+        recorded = folder.recorded() if folder.holds_run() else {}
         return compared_by_content(self.record(), recorded, "policy", policy_fingerprint(self.cfg.policy))
 
 
@@ -175,7 +177,7 @@ def run_evaluate(cfg: EvaluateConfig) -> int:
     evaluation = prepare(cfg)
     cfg, out = evaluation.cfg, evaluation.out
     folder = run_folder(out)
-    requested, recorded = evaluation.compared() if folder.holds_run() else (evaluation.record(), {})
+    requested, recorded = evaluation.compared()
     folder.open(requested, lambda: _files_status(evaluation), cfg.run.resume, cfg.run.overwrite, lambda: recorded,
                 written=evaluation.written())
     journal = out / JOURNAL_FILE

@@ -157,8 +157,9 @@ class SACAgent:
             mean = self.actor.net[-1](features).chunk(2, dim=-1)[0]
             loss = bc_loss = squared_error(torch.tanh(mean), batch.action).mean()
             if self.cfg.bc_fit_spread:
-                logs["bc_spread_loss"] = spread_loss(mean, self.actor.spread_head(features.detach()), batch.action).mean()
-                loss = loss + logs["bc_spread_loss"]
+                fit_spread = spread_loss(mean, self.actor.spread_head(features.detach()), batch.action).mean()
+                loss = loss + fit_spread
+                logs["bc_spread_loss"] = fit_spread.detach()
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()

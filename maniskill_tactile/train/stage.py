@@ -98,8 +98,10 @@ class TrainConfig:
 
     def compared(self, out: Path) -> tuple[dict, dict]:
         """(this config's record, OUT's) as a resume compares them: an encoder of the weights the run
-        recorded is the same encoder wherever it lies (a moved or copied pipeline folder names its own)."""
-        return compared_by_content(self.record(), TrainConfig.recorded(out), "encoder", self.encoder_weights())
+        recorded is the same encoder wherever it lies (a moved or copied pipeline folder names its own).
+        OUT holding no run: its record is empty."""
+        recorded = TrainConfig.recorded(out) if run_folder(out).holds_run() else {}
+        return compared_by_content(self.record(), recorded, "encoder", self.encoder_weights())
 
     @staticmethod
     def recorded(out: Path) -> dict:
@@ -234,7 +236,7 @@ def prepare_out(cfg: TrainConfig) -> TrainConfig:
     `--resume` of a run killed before its first checkpoint starts it over, as nothing of it can
     be continued."""
     run, folder = cfg.run, run_folder(cfg.run.out)
-    requested, recorded = cfg.compared(run.out) if folder.holds_run() else (cfg.record(), {})
+    requested, recorded = cfg.compared(run.out)
     started_from = folder.open(requested, lambda: RESUMABLE if (run.out / CHECKPOINT_FILE).is_file() else FRESH,
                                run.resume, run.overwrite, lambda: recorded, written=cfg.written())
     if started_from == FRESH and run.resume:
