@@ -65,6 +65,11 @@ def test_pretrain_save_reload_frozen(tiny, heldout, tmp_path):
     assert set(metrics["validation_losses"]) == {"reconstruction", "state", "contrastive", "contact"}
     assert set(metrics["probes"]["pretrained"]) == {"validation", "heldout"}
     assert "| pretrained |" in (tmp_path / "ck" / "report.md").read_text()
+    # what the weights depend on beside the seed and data, as this process ran it
+    assert metrics["computed_on"] == dict(device="cpu", torch_threads=torch.get_num_threads(),
+                                          cpu_capability=torch.backends.cpu.get_cpu_capability(),
+                                          torch=torch.__version__)
+    assert f"with\n{torch.get_num_threads()} torch thread(s)" in (tmp_path / "ck" / "report.md").read_text()
 
     encoder = load_encoder(tmp_path / "ck")
     assert encoder.image_size == 64 and encoder.embedding_dim == 64

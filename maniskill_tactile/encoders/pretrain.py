@@ -212,6 +212,14 @@ def state_standardization(frames: Frames) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 # ---------------------------------------------------------------- the run
+
+def computed_on(device: str) -> dict:
+    """Beside the seed and the data, what the weights depend on (recorded, not fixed): on the CPU,
+    torch's intra-op thread count changes the order of its float sums, so 1 and 2 threads give
+    other weights from the same command; so may another CPU's instruction set or torch version."""
+    return dict(device=str(device), torch_threads=torch.get_num_threads(),
+                cpu_capability=torch.backends.cpu.get_cpu_capability(), torch=torch.__version__)
+
 def run_pretrain(cfg: PretrainConfig) -> int:
     cfg = with_preset(cfg, PRESETS)
     validate(cfg)
@@ -290,7 +298,8 @@ def run_pretrain(cfg: PretrainConfig) -> int:
     metrics = dict(step=step, validation_losses=val_losses, probes=probes,
                    train_frames=len(train), validation_frames=len(val),
                    heldout_frames=len(heldout) if heldout is not None else 0,
-                   out_of_range_frames=int(sum((~f.in_range).sum() for f in (train, val, heldout) if f is not None)))
+                   out_of_range_frames=int(sum((~f.in_range).sum() for f in (train, val, heldout) if f is not None)),
+                   computed_on=computed_on(device))
     write_json(out / "metrics.json", metrics)
     reconstruction = objectives["reconstruction"] if "reconstruction" in objectives else None
     write_images(encoder, reconstruction, val if len(val) else train, out / "reconstructions.png", device)

@@ -59,7 +59,9 @@ def write_report(path: Path, cfg, metrics: dict, train_prints: list[dict], heldo
 {cfg.architecture} encoder, embedding {cfg.embedding_dim}, {metrics['step']} steps of batch {cfg.batch_size};
 objectives {', '.join(f'{n} x{w:g}' for n, w in weights.items())}; augmentation: shift {cfg.shift}, jitter {cfg.jitter};
 seed {cfg.seed}. Frames: {metrics['train_frames']} training, {metrics['validation_frames']} validation,
-{metrics['heldout_frames']} held-out objects.
+{metrics['heldout_frames']} held-out objects. Finished on {metrics['computed_on']['device']} with
+{metrics['computed_on']['torch_threads']} torch thread(s), CPU capability {metrics['computed_on']['cpu_capability']},
+torch {metrics['computed_on']['torch']}: the same seed and data give the same weights only on the same.
 
 ## Datasets
 
