@@ -7,7 +7,8 @@ import pytest
 import torch
 from torch import distributions as D
 
-from maniskill_tactile.train.networks import CriticEnsemble
+from maniskill_tactile.train import sac
+from maniskill_tactile.train.networks import CriticEnsemble, adam
 from maniskill_tactile.train.sac import SACAgent, SACConfig, SquashedGaussianActor
 from maniskill_tactile.train.sb3_sac import SB3SAC
 from train_helpers import one_torch_thread, random_batch, saved_and_loaded  # noqa: F401
@@ -161,6 +162,30 @@ def test_bc_pretraining_fits_the_demo_actions_and_moves_only_the_actor():
         assert optimizer.state_dict()["state"] == {}  # the online optimizers have taken no step
     agent.cfg.bc_pretrain_steps = 0
     assert agent.pretrain(lambda: batch) == {}
+
+
+@pytest.mark.parametrize("steps, final_lr", [(50, 1e-5), (300, 1e-4), (7, 5e-4)])
+def test_a_decaying_fit_steps_from_its_learning_rate_down_to_the_final_one(steps, final_lr, monkeypatch):
+    batch = demo_batch()._replace(demo=torch.ones(64, dtype=torch.bool))
+    rates = []
+
+    def recording_adam(params, lr):
+        optimizer = adam(params, lr)
+        optimizer.register_step_pre_hook(lambda optimizer, args, kwargs: rates.append(optimizer.param_groups[0]["lr"]))
+        return optimizer
+
+    monkeypatch.setattr(sac, "adam", recording_adam)
+    SACAgent(4, 2, SACConfig(hidden=[16], bc_pretrain_steps=steps, bc_pretrain_final_lr=final_lr)).pretrain(lambda: batch)
+    assert len(rates) == steps and rates[0] == 1e-3
+    assert all(later <= earlier for earlier, later in zip(rates, rates[1:]))
+    assert final_lr < rates[-1] < final_lr + (1e-3 - final_lr) * 0.05  # the cosine's last step: near the final rate
+    fits = []
+    for final in (None, 1e-3):  # decaying to its own rate: the constant fit, bit for bit
+        torch.manual_seed(0)
+        agent = SACAgent(4, 2, SACConfig(hidden=[16], bc_pretrain_steps=steps, bc_pretrain_final_lr=final))
+        agent.pretrain(lambda: batch)
+        fits.append([p.detach().clone() for p in agent.actor.parameters()])
+    assert all(torch.equal(a, b) for a, b in zip(*fits))
 
 
 @pytest.mark.parametrize("spread", [0.05, 0.2, 0.6])

@@ -207,6 +207,9 @@ def test_an_evaluation_of_a_policy_retrained_in_place_is_not_resumed(tmp_path, c
                                                      "--algorithm mpo; allowed: the --mpo.* options"),
     (["--sac.bc-pretrain-steps", "-1"], "--sac.bc-pretrain-steps=-1 is not allowed; it must be >= 0"),
     (["--sac.bc-pretrain-lr", "0"], "--sac.bc-pretrain-lr=0.0 is not allowed; it must be > 0"),
+    (["--sac.bc-pretrain-final-lr", "0.01"], "--sac.bc-pretrain-final-lr=0.01 is not allowed; it must be above 0 "
+                                             "and at most --sac.bc-pretrain-lr (0.001), or None"),
+    (["--sac.bc-pretrain-final-lr", "0"], "--sac.bc-pretrain-final-lr=0.0 is not allowed"),
     (["--demo-action-noise", "-0.1"], "--demo-action-noise=-0.1 is not allowed; it must be >= 0"),
     (["--demo-action-noise", "nan"], "--demo-action-noise=nan is not allowed; it must be a finite number"),
     (["--sac.bc-pretrain-steps", "9", "--demo-episodes", "0"], "--sac.bc-pretrain-steps=9 needs demos kept apart"),

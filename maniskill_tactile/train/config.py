@@ -65,6 +65,9 @@ class SACConfig:
     the first online update (DAPG's and Nair et al.'s BC initialization; 0: none)"""
     bc_pretrain_lr: float = 1e-3
     """learning rate of those steps (their own Adam, dropped after them)"""
+    bc_pretrain_final_lr: float | None = None
+    """the learning rate those steps decay to, along a cosine from bc_pretrain_lr (None: constant):
+    a fit that ends on small steps, as a fit followed by SAC's smaller actor steps does"""
     bc_fit_spread: bool = False
     """the BC steps also fit the actor's spread (its log std, by the Gaussian likelihood of the demo
     actions around the fitted mean, held), so that online exploration starts at the demos' spread
@@ -83,6 +86,10 @@ class SACConfig:
                       non_negative=("bc_weight", "bc_pretrain_steps", "critic_warmup_steps"),
                       at_least_one=("num_critics", "n_step"),
                       fraction=("tau", "gamma"))
+        final = self.bc_pretrain_final_lr
+        if final is not None and not 0 < final <= self.bc_pretrain_lr:
+            raise ValueError(f"--sac.bc-pretrain-final-lr={final!r} is not allowed; it must be above 0 and at most "
+                             f"--sac.bc-pretrain-lr ({self.bc_pretrain_lr!r}), or None")
         if self.target_entropy is not None and not math.isfinite(self.target_entropy):
             raise ValueError(f"--sac.target-entropy={self.target_entropy!r} is not allowed; "
                              f"it must be a finite number or None")

@@ -150,6 +150,9 @@ class SACAgent:
         too); then `cfg.critic_warmup_steps` critic updates on
         them with the actor held. -> the last steps' losses (nothing when no steps)."""
         optimizer = adam(self.actor.parameters(), lr=self.cfg.bc_pretrain_lr)
+        final_lr = self.cfg.bc_pretrain_final_lr
+        schedule = (torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, self.cfg.bc_pretrain_steps, final_lr)
+                    if final_lr is not None and self.cfg.bc_pretrain_steps else None)
         logs = {}
         for _ in range(self.cfg.bc_pretrain_steps):
             batch = demo_batches()
@@ -163,6 +166,8 @@ class SACAgent:
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
+            if schedule is not None:
+                schedule.step()
             logs["bc_pretrain_loss"] = bc_loss.detach()
         if self.cfg.bc_fit_spread and self.cfg.bc_pretrain_steps and self.cfg.target_entropy is None:
             # -action_dim would have the temperature widen a fit far beyond the demos' spread
