@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -79,6 +80,26 @@ def test_two_workers_write_one_lerobot_dataset(collected):
     assert not (out / "shards").exists()
 
 
+def test_the_merged_statistics_number_the_rows_as_the_merged_data_does(collected):
+    """Each worker's shard numbers its rows from 0; the merge renumbers them, and the statistics
+    of those numbers, per episode and in meta/stats.json, follow."""
+    out, _ = collected
+    dataset = LeRobotDataset("mstactile/test", root=out)
+    rows = dataset.hf_dataset.with_format("numpy")
+    episodes = pq.read_table(next((out / "meta" / "episodes").rglob("*.parquet"))).to_pylist()
+    for column in ("episode_index", "index"):
+        values = np.asarray(rows[column])
+        stats = dataset.meta.stats[column]
+        assert (stats["min"], stats["max"]) == ([values.min()], [values.max()])
+        assert np.allclose([stats["mean"], stats["std"]], [[values.mean()], [values.std()]])
+        for meta in episodes:  # LeRobot's reader leaves the per-episode statistics out
+            own = values[meta["dataset_from_index"]:meta["dataset_to_index"]]
+            assert (meta[f"stats/{column}/min"], meta[f"stats/{column}/max"]) == ([own.min()], [own.max()])
+    assert [meta["stats/index/min"] for meta in episodes] == [[0], [60]]  # two shards, renumbered
+    keys = list(json.loads((out / "meta" / "stats.json").read_text()))
+    assert keys == sorted(keys)  # the file's bytes do not depend on the process's set order
+
+
 def test_actions_tactile_and_images_round_trip(collected):
     out, _ = collected
     dataset = LeRobotDataset("mstactile/test", root=out)
@@ -86,10 +107,10 @@ def test_actions_tactile_and_images_round_trip(collected):
     assert np.array_equal(episode_rows(dataset, 1, "action"), actions)  # same seed, same actions
     assert np.array_equal(episode_rows(dataset, 1, "observation.tactile"), tactile)
     assert np.abs(tactile).max() > 1.0  # the grasp is in the data
-    assert dataset.meta.info["features"]["observation.images.wrist"]["info"]["video.codec"] == "h264"
+    assert dataset.meta.info["features"]["observation.images.wrist"]["info"]["video.codec"] == "av1"
     decoded = episode_rows(dataset, 1, "observation.images.wrist").transpose(0, 2, 3, 1) * 255
     psnr = 10 * np.log10(255**2 / np.mean((decoded - images) ** 2))
-    assert psnr > 25  # lossy video (h264 at crf 23: ~29.5 dB), the same frames
+    assert psnr > 25  # lossy video (AV1 at crf 30: ~29.5 dB), the same frames
 
 
 def test_no_ground_truth_among_observations_and_every_vector_is_named(collected):
@@ -216,6 +237,43 @@ def test_png_images_round_trip_exactly(tmp_path):
     _, _, images = reference_episode(1)
     decoded = episode_rows(dataset, 1, "observation.images.wrist").transpose(0, 2, 3, 1) * 255
     assert np.array_equal(np.round(decoded).astype(np.uint8), images)
+
+
+# 12 episodes of the main job's encoder data (train100, scripted:0.043, 40 steps, a 50 degree wrist
+# camera; its episodes 25-36): h264 through PyAV wrote their frames to other bytes in most of
+# three writes in one process, so this scene makes the test below fail for it
+REPEAT_OBJECTS = ["random:257", "random:707", "random:055", "random:238", "random:797", "random:280",
+                  "random:715", "random:879", "random:176", "random:631", "random:499", "random:910"]
+
+
+def test_the_same_frames_become_the_same_video_bytes(tmp_path):
+    """The collection's video is a function of its frames, so an encoder trained on it is one of
+    the episodes: the default codec writes the same frames to the same bytes every time."""
+    from maniskill_tactile.data.collect_config import CollectConfig
+    from maniskill_tactile.data.lerobot_patches import prepare_lerobot_writing
+    from maniskill_tactile.data.shards import Episode, ShardWriter
+
+    source = tmp_path / "png"
+    result = mstactile("collect", "--objects", *REPEAT_OBJECTS, "--seed", "25", "--episodes", "12", "--episode-steps", "40",
+                       "--wrist-camera-fov", "50", "--policy", "scripted:0.043", "--images", "--workers", "2",
+                       "--out", str(source))
+    assert result.returncode == 0, result.stderr[-2000:]
+    dataset = LeRobotDataset("mstactile/png", root=source)
+    key = "observation.images.wrist"
+    frames = (np.stack(dataset.hf_dataset.with_format("numpy")[key]) * 255).round().astype(np.uint8)
+    episodes = frames.transpose(0, 2, 3, 1).reshape(12, 40, 64, 64, 3)
+    prepare_lerobot_writing()
+    features = {key: dataset.meta.features[key] | dict(dtype="video")}
+    videos = []
+    for write in range(3):
+        out = tmp_path / f"write{write}"
+        (out / "shards").mkdir(parents=True)
+        writer = ShardWriter(out, 0, features, CollectConfig.video_codec)
+        for index, images in enumerate(episodes):
+            writer.add(Episode({key: images}, "task", dict(episode_index=index, frames=40)))
+        writer.commit()
+        videos.append(next(out.glob(f"shards/*/videos/{key}/*/*.mp4")).read_bytes())
+    assert len(videos[0]) > 0 and videos[1] == videos[0] and videos[2] == videos[0]
 
 
 @pytest.mark.parametrize("args,message", [

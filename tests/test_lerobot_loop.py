@@ -97,7 +97,7 @@ def test_lerobot_policy_inputs_are_what_the_collection_wrote(trained, env, polic
         if key != "observation.images.wrist":
             np.testing.assert_allclose(record.steps[key][:, 0].numpy(), np.stack(rows[key]), atol=1e-5, err_msg=key)
     assert np.abs(np.stack(rows["observation.state"])[:, -6:]).max() > 1  # the grasp loaded the V columns
-    for frame in (0, STEPS - 1):  # h264 is lossy: near, and nearer than in another layout (BGR, upside down)
+    for frame in (0, STEPS - 1):  # the video is lossy: near, and nearer than in another layout (BGR, upside down)
         built, decoded = record.steps["observation.images.wrist"][frame, 0], dataset[frame]["observation.images.wrist"]
         error = (built - decoded).abs().mean()
         assert built.shape == decoded.shape and error < 0.05

@@ -61,9 +61,11 @@ class CollectConfig:
     """episode i uses seed + i"""
     images: bool = False
     """store wrist frames as PNG images instead of video"""
-    video_codec: str = "h264"
-    """h264 or libsvtav1 (AV1, LeRobot's default): the same picture quality, h264 at a third of
-    the encoding CPU for the wrist camera's small frames (datasets/README.md)"""
+    video_codec: str = "libsvtav1"
+    """libsvtav1 (AV1, LeRobot's default) or h264: the same picture quality and file size; h264
+    takes less CPU, but its files can differ from run to run for the same frames, and so then does
+    an encoder trained on them (datasets/README.md)"""
+
     def record(self) -> dict:
         """What defines the dataset's content (resume must match it; episodes may grow)."""
         from maniskill_tactile.data.schema import SCHEMA_VERSION  # its module imports torch: here, so `--help` stays light

@@ -130,6 +130,7 @@ def merge_shards(out: Path) -> int:
     shutil.rmtree(merging, ignore_errors=True)
     aggregate_datasets(repo_ids=[f"mstactile/{p.name}" for p in shards], aggr_repo_id="mstactile/collection",
                        roots=shards, aggr_root=merging)
+    renumber_statistics(merging)
     lines = "".join((p / EPISODES_FILE).read_text() for p in shards)
     write_text(merging / "meta" / EPISODES_FILE, lines)
     for record in (CONFIG_FILE, SENSOR_FILE):
@@ -140,3 +141,42 @@ def merge_shards(out: Path) -> int:
     shutil.rmtree(out / "shards")
     shutil.rmtree(out / "journal", ignore_errors=True)
     return lines.count("\n")
+
+
+# LeRobot 0.4.4's aggregate_datasets renumbers these columns in the merged rows, but keeps each
+# shard's own numbers in their statistics (huggingface/lerobot#3508, fixed after 0.4.4)
+RENUMBERED = {"episode_index": "episode_index", "index": "dataset_from_index"}  # column -> its first value in an episode
+UNSHIFTED = ("std", "count")  # the statistics a renumbering leaves as they are
+
+
+def renumber_statistics(root: Path):
+    """Shift the merged dataset's per-episode statistics of the renumbered columns to its own
+    numbering, and rebuild their dataset-wide ones from those as LeRobot builds them
+    (`aggregate_stats`). `meta/stats.json` is written with sorted keys: LeRobot's merge orders
+    them by a set's iteration, which changes from process to process."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from lerobot.datasets.compute_stats import aggregate_stats
+
+    per_episode = []
+    for path in sorted((root / "meta" / "episodes").rglob("*.parquet")):
+        table = pq.read_table(path)
+        stats = [{} for _ in range(table.num_rows)]
+        for column, first in RENUMBERED.items():
+            shift = table[first].to_numpy() - np.array([m[0] for m in table[f"stats/{column}/min"].to_pylist()])
+            for name in [n for n in table.column_names if n.startswith(f"stats/{column}/")]:
+                field, stat = table.schema.field(name), name.rsplit("/", 1)[1]
+                rows = table[name].to_pylist()
+                if stat not in UNSHIFTED:
+                    rows = [[value + int(by) for value in row] for row, by in zip(rows, shift)]
+                    table = table.set_column(table.schema.get_field_index(name), field, pa.array(rows, field.type))
+                for episode, row in zip(stats, rows):
+                    episode.setdefault(column, {})[stat] = np.array(row)
+        per_episode += stats
+        with atomic_path(path) as temporary:
+            pq.write_table(table, temporary)
+    path = root / "meta" / "stats.json"
+    dataset_stats = json.loads(path.read_text())
+    for column, merged in aggregate_stats(per_episode).items():
+        dataset_stats[column] = {stat: value.tolist() for stat, value in merged.items()}
+    write_text(path, json.dumps(dataset_stats, indent=4, sort_keys=True))

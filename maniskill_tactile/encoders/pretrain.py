@@ -220,6 +220,7 @@ def computed_on(device: str) -> dict:
     return dict(device=str(device), torch_threads=torch.get_num_threads(),
                 cpu_capability=torch.backends.cpu.get_cpu_capability(), torch=torch.__version__)
 
+
 def run_pretrain(cfg: PretrainConfig) -> int:
     cfg = with_preset(cfg, PRESETS)
     validate(cfg)

@@ -61,7 +61,7 @@ objectives {', '.join(f'{n} x{w:g}' for n, w in weights.items())}; augmentation:
 seed {cfg.seed}. Frames: {metrics['train_frames']} training, {metrics['validation_frames']} validation,
 {metrics['heldout_frames']} held-out objects. Finished on {metrics['computed_on']['device']} with
 {metrics['computed_on']['torch_threads']} torch thread(s), CPU capability {metrics['computed_on']['cpu_capability']},
-torch {metrics['computed_on']['torch']}: the same seed and data give the same weights only on the same.
+torch {metrics['computed_on']['torch']}: the same seed and data give the same weights only with the same.
 
 ## Datasets
 
