@@ -80,10 +80,9 @@ def test_two_workers_write_one_lerobot_dataset(collected):
     assert not (out / "shards").exists()
 
 
-def test_the_merged_statistics_number_the_rows_as_the_merged_data_does(collected):
-    """Each worker's shard numbers its rows from 0; the merge renumbers them, and the statistics
-    of those numbers, per episode and in meta/stats.json, follow."""
-    out, _ = collected
+def assert_statistics_follow_the_rows(out: Path) -> list[dict]:
+    """The statistics of `episode_index` and `index`, per episode and in meta/stats.json, are
+    those of the merged rows (each shard numbered its own from 0); -> the per-episode records."""
     dataset = LeRobotDataset("mstactile/test", root=out)
     rows = dataset.hf_dataset.with_format("numpy")
     episodes = pq.read_table(next((out / "meta" / "episodes").rglob("*.parquet"))).to_pylist()
@@ -95,9 +94,15 @@ def test_the_merged_statistics_number_the_rows_as_the_merged_data_does(collected
         for meta in episodes:  # LeRobot's reader leaves the per-episode statistics out
             own = values[meta["dataset_from_index"]:meta["dataset_to_index"]]
             assert (meta[f"stats/{column}/min"], meta[f"stats/{column}/max"]) == ([own.min()], [own.max()])
-    assert [meta["stats/index/min"] for meta in episodes] == [[0], [60]]  # two shards, renumbered
     keys = list(json.loads((out / "meta" / "stats.json").read_text()))
     assert keys == sorted(keys)  # the file's bytes do not depend on the process's set order
+    return episodes
+
+
+def test_the_merged_statistics_number_the_rows_as_the_merged_data_does(collected):
+    out, _ = collected
+    episodes = assert_statistics_follow_the_rows(out)
+    assert [meta["stats/index/min"] for meta in episodes] == [[0], [60]]  # two shards, renumbered
 
 
 def test_actions_tactile_and_images_round_trip(collected):
@@ -194,6 +199,7 @@ def test_kill_9_keeps_finished_episodes_and_resume_completes(tmp_path):
     assert np.array_equal(episode_rows(dataset, 2, "action"), journal_actions)
     episodes = [json.loads(line)["episode_index"] for line in open(out / "meta" / "mstactile_episodes.jsonl")]
     assert episodes == [0, 1, 2, 3] and not (out / "journal").exists()
+    assert_statistics_follow_the_rows(out)  # shards of a killed run and of its resume, merged
 
 
 def collect_then_ctrl_c(out: Path, sigint: signal.Handlers) -> subprocess.Popen:

@@ -3,6 +3,7 @@ continued; the same runs through a local Ray instance; bad input."""
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -272,8 +273,11 @@ def test_bad_input_is_one_line(tmp_path, changes, message):
 @pytest.mark.parametrize("name", ["quick", "tiny", "small", "medium", "paper"])
 def test_every_shipped_preset_builds_its_checked_plan(name, tmp_path):
     """Each shipped pipeline preset names only options that exist, with allowed values (what the
-    train stage checks before it runs), for every run of its grid."""
-    plan = build_plan(load_preset(find_preset(name)), tmp_path / name, "cpu", progress=False)
+    train stage checks before it runs), for every run of its grid; its description gives no wall
+    time, which the code and the machine make stale (the measured ones are in bench/results/)."""
+    preset = load_preset(find_preset(name))
+    assert not re.search(r"\d\s*(min|minutes|hours?|h|s|seconds)\b", preset["description"]), preset["description"]
+    plan = build_plan(preset, tmp_path / name, "cpu", progress=False)
     assert {run.tactile for run in plan.runs} == {"E", "V"}
     assert {run.objects_label for run in plan.runs} == ({"10"} if name == "tiny" else {"10", "100"})
     for run in plan.runs:
