@@ -17,7 +17,7 @@ import torch
 from maniskill_tactile.config import check_all
 from maniskill_tactile.pipeline import Experiment4Config, run_experiment4
 from maniskill_tactile.objects.splits import load_split
-from maniskill_tactile.pipeline.plan import build_plan, find_preset, load_preset, objects_of_seed
+from maniskill_tactile.pipeline.plan import PIPELINES_DIR, build_plan, find_preset, load_preset, objects_of_seed
 from maniskill_tactile.evaluation.stats import wilson_interval
 from maniskill_tactile.pipeline.report import FILES, build_summary, compare, markdown
 from maniskill_tactile.train.policy import check_policy_folder
@@ -270,14 +270,18 @@ def test_bad_input_is_one_line(tmp_path, changes, message):
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.parametrize("path", sorted(PIPELINES_DIR.glob("*.json")), ids=lambda path: path.stem)
+def test_no_shipped_preset_description_gives_a_wall_time(path):
+    """The code and the machine make a wall time stale; the measured ones are in bench/results/."""
+    description = load_preset(path)["description"]
+    assert not re.search(r"\d\s*(min|minutes|hours?|h|s|seconds)\b", description), description
+
+
 @pytest.mark.parametrize("name", ["quick", "tiny", "small", "medium", "paper"])
 def test_every_shipped_preset_builds_its_checked_plan(name, tmp_path):
     """Each shipped pipeline preset names only options that exist, with allowed values (what the
-    train stage checks before it runs), for every run of its grid; its description gives no wall
-    time, which the code and the machine make stale (the measured ones are in bench/results/)."""
-    preset = load_preset(find_preset(name))
-    assert not re.search(r"\d\s*(min|minutes|hours?|h|s|seconds)\b", preset["description"]), preset["description"]
-    plan = build_plan(preset, tmp_path / name, "cpu", progress=False)
+    train stage checks before it runs), for every run of its grid."""
+    plan = build_plan(load_preset(find_preset(name)), tmp_path / name, "cpu", progress=False)
     assert {run.tactile for run in plan.runs} == {"E", "V"}
     assert {run.objects_label for run in plan.runs} == ({"10"} if name == "tiny" else {"10", "100"})
     for run in plan.runs:

@@ -98,7 +98,6 @@ def test_the_zoo_preset_compares_every_sensor_on_the_state3_objects(tmp_path):
         assert run.train.env.tactile_sensor == (run.sensor or PAPER_SENSOR)
         assert run.train.demo_policy == "reactive" and run.evaluate_fit is not None
         assert run.evaluate.sets == ("seen",) and run.evaluate.seeds == (0, 1)
-    assert not re.search(r"\d\s*(min|minutes|hours?|h|s|seconds)\b", preset["description"])
 
 
 @pytest.mark.parametrize("train_changes, message", [
